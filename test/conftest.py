@@ -1,0 +1,83 @@
+"""Shared test setup: ROS 2 stays on localhost, one ROS_DOMAIN_ID per test module."""
+
+import os
+import sys
+import zlib
+
+import pytest
+
+# Every ROS process a test starts (in-process rclpy or a spawned node) discovers peers
+# on this machine only.  Forced, not defaulted: a developer's shell may say otherwise.
+os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+
+DOMAIN_IDS = range(1, 101)  # valid for Fast DDS on localhost; 0 is the shared default
+_assigned = {}  # test module name -> ROS_DOMAIN_ID
+
+
+def _assign_domain_ids(module_names):
+    """Give each module a distinct id: a stable hash of its name, probing on collisions."""
+    taken = set(_assigned.values())
+    for name in sorted(set(module_names) - set(_assigned)):
+        if len(taken) == len(DOMAIN_IDS):
+            raise RuntimeError(f'more than {len(DOMAIN_IDS)} test modules use ROS')
+        slot = zlib.crc32(name.encode()) % len(DOMAIN_IDS)
+        while DOMAIN_IDS[slot] in taken:
+            slot = (slot + 1) % len(DOMAIN_IDS)
+        _assigned[name] = DOMAIN_IDS[slot]
+        taken.add(DOMAIN_IDS[slot])
+
+
+def pytest_collection_modifyitems(session, config, items):
+    # Assign from the whole collected set, so the ids are the same in every process of
+    # a run (pytest-xdist workers collect the same modules) and never collide.
+    _assign_domain_ids(item.module.__name__ for item in items
+                       if getattr(item, 'module', None) is not None)
+
+
+def domain_id_for(module_name):
+    """Return the ROS_DOMAIN_ID of a test module (assigned on first use)."""
+    if module_name not in _assigned:
+        _assign_domain_ids([module_name])
+    return _assigned[module_name]
+
+
+def node_env(domain_id, **extra):
+    """Environment for a spawned node process: localhost discovery, the given domain."""
+    env = dict(os.environ)
+    env.update(ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST', ROS_DOMAIN_ID=str(domain_id),
+               PYTHONUNBUFFERED='1')
+    env.update({key: str(value) for key, value in extra.items()})
+    return env
+
+
+@pytest.fixture(scope='module')
+def ros_domain_id(request):
+    """ROS_DOMAIN_ID of this test module, also set in os.environ while the module runs."""
+    domain_id = domain_id_for(request.module.__name__)
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setenv('ROS_DOMAIN_ID', str(domain_id))
+        yield domain_id
+
+
+@pytest.fixture(scope='module')
+def ros_env(ros_domain_id):
+    """
+    Return a function ``(**extra) -> env`` for node processes of this test module.
+
+    Start nodes with ``subprocess.Popen([sys.executable, ...], env=ros_env())`` (the
+    venv's own Python, see ros2-on-pypi notes) so they share this module's domain.
+    """
+    def make(**extra):
+        return node_env(ros_domain_id, **extra)
+    return make
+
+
+@pytest.fixture(scope='session')
+def python_executable():
+    """Interpreter for spawned node processes (the one running the tests)."""
+    return sys.executable
+
+
+def pytest_configure(config):
+    for marker in ('linter', 'flake8', 'pep257', 'xmllint'):
+        config.addinivalue_line('markers', f'{marker}: {marker} checks (as ament runs them)')
