@@ -1,0 +1,1 @@
+"""ROS-free physics of the platform: actuation, contact, friction, motor, integration."""
