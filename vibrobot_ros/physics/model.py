@@ -35,7 +35,8 @@ I_AX = 31       # axes (cos phi, sin phi)
 I_GINV = 37     # inverse of the 3x3 normal-force matrix, row major
 I_RM = 46       # motor radius 2aH
 I_LSCALE = 47   # length scale for twists: leg radius 2H/3
-N_PARAM = 48
+I_LEGS = 48     # legs in units of the leg radius: X (3) then Y (3)
+N_PARAM = 54
 
 
 def leg_positions(platform):
@@ -69,6 +70,8 @@ def build_parameter_vector(params):
     P[I_GINV:I_GINV + 9] = np.linalg.inv(G).ravel()
     P[I_RM] = p.motor_radius
     P[I_LSCALE] = p.leg_radius
+    P[I_LEGS:I_LEGS + 3] = legs[:, 0] / p.leg_radius
+    P[I_LEGS + 3:I_LEGS + 6] = legs[:, 1] / p.leg_radius
     if not math.isfinite(P.sum()):
         raise ValueError('parameters give a non-finite model')
     return P

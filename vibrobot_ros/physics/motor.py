@@ -1,0 +1,79 @@
+"""
+DC vibration motor driven by voltage (Eq. 10-11), with Coulomb and viscous friction.
+
+Eq. 11, with the Coulomb term acting against the sense of rotation (the
+printed Eq. 11 drops the sign function)::
+
+    J theta'' = -(k_T^2/R) theta' - m g r sin(theta) - c sgn(theta') - b theta' + (k_T/R) V
+
+At rest (theta' = 0) the motor sticks while the drive |(k_T/R) V - m g r sin theta|
+does not exceed c, and otherwise starts in the direction of the drive: exact
+Coulomb stick-slip, like the legs.  Torque and current follow Eq. 10:
+i = (V - k_T theta') / R and T = k_T i.
+"""
+
+import math
+
+from ._jit import jit
+from .model import I_B, I_C, I_g, I_J, I_KT, I_m, I_r, I_R
+
+__all__ = [
+    'motor_acceleration', 'motor_drive', 'motor_torque', 'steady_state_speed',
+    'time_constant', 'voltage_for_speed',
+]
+
+
+@jit
+def motor_drive(P, theta, V):
+    """Torque available to start the motor from rest: (k_T/R) V - m g r sin(theta) [N m]."""
+    return P[I_KT] / P[I_R] * V - P[I_m] * P[I_g] * P[I_r] * math.sin(theta)
+
+
+@jit
+def motor_acceleration(P, theta, omega, V, stuck):
+    """Angular acceleration theta'' of one motor from Eq. 11 [rad/s^2] (0 if stuck)."""
+    if stuck:
+        return 0.0
+    kT = P[I_KT]
+    R = P[I_R]
+    drive = motor_drive(P, theta, V)
+    if omega > 0.0:
+        fric = P[I_C] + P[I_B] * omega
+    elif omega < 0.0:
+        fric = -P[I_C] + P[I_B] * omega
+    else:  # starting from rest: Coulomb friction opposes the drive
+        fric = P[I_C] if drive > 0.0 else -P[I_C]
+    return (drive - kT * kT / R * omega - fric) / P[I_J]
+
+
+@jit
+def motor_torque(P, omega, V):
+    """Electromagnetic torque T = k_T i with i = (V - k_T omega)/R (Eq. 10) [N m]."""
+    return P[I_KT] * (V - P[I_KT] * omega) / P[I_R]
+
+
+def steady_state_speed(motor, V):
+    """
+    Cycle-averaged steady speed of Eq. 11 for a constant voltage V [rad/s].
+
+    The m g r sin(theta) term averages to zero over a revolution, so
+    omega = ((k_T/R)|V| - c) / (k_T^2/R + b), signed like V, or 0 below the
+    starting voltage.
+    """
+    drive = motor.k_T / motor.R * abs(V) - motor.c
+    if drive <= 0.0:
+        return 0.0
+    return math.copysign(drive / (motor.k_T ** 2 / motor.R + motor.b), V)
+
+
+def voltage_for_speed(motor, omega):
+    """Voltage whose steady speed (Eq. 11) is omega [V]; 0 for omega = 0."""
+    if omega == 0.0:
+        return 0.0
+    torque = motor.c + (motor.k_T ** 2 / motor.R + motor.b) * abs(omega)
+    return math.copysign(torque * motor.R / motor.k_T, omega)
+
+
+def time_constant(motor):
+    """Mechanical time constant J / (k_T^2/R + b) of Eq. 11 linearised [s]."""
+    return motor.J / (motor.k_T ** 2 / motor.R + motor.b)
