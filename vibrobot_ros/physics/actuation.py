@@ -46,5 +46,3 @@ def planar_wrench(P, s, W):
         W[0] += s[i] * P[I_TAN + 2 * i]
         W[1] += s[i] * P[I_TAN + 2 * i + 1]
         W[2] += s[i] * P[I_RM]
-
-

@@ -42,7 +42,8 @@ from .model import I_C, I_IROT, I_LEG, I_LSCALE, I_MH, I_mu
 from .motor import motor_acceleration, motor_drive
 
 __all__ = [
-    'EVENT_NAMES', 'MODE_NAMES', 'advance', 'contact_report', 'new_state',
+    'EVENT_NAMES', 'MODE_NAMES', 'advance', 'advance_sampled', 'contact_report', 'new_state',
+    'new_workspace',
 ]
 
 # motion states (Sec. 7.1 numbering: 0 stuck, 1 sliding, 2-4 pivot about A-C)
@@ -162,7 +163,7 @@ def _platform_loads(P, th, om, al, s, fz, n, N, c, W):
 
 @jit
 def _loads(P, y, ist, inp, s, fz, n, N, c, W, al):
-    """Loads at the state y (motor accelerations into al)."""
+    """Compute the loads at the state y (motor accelerations into al)."""
     _motor_accels(P, y[TH:TH + 3], y[OM:OM + 3], ist, inp, al)
     _platform_loads(P, y[TH:TH + 3], y[OM:OM + 3], al, s, fz, n, N, c, W)
 
@@ -296,7 +297,7 @@ def _pivot_rhs(P, j, wz, c, W, fr):
 @jit
 def _deriv(P, mode, y, ist, inp, dy, s, fz, n, N, c, W, al, fr):
     """
-    Loads and friction at the state y; dy receives the world-frame derivative.
+    Compute loads and friction at the state y; dy receives the world-frame derivative.
 
     fr (6) receives the friction forces on the base (base_link, per leg); in a
     pivot the entry of the pivot leg is the force it must supply.
@@ -396,8 +397,8 @@ RW_DU, RW_TH, RW_OM, RW_AL, RW_MAT, RW_RHS, RW_U0, RW_PSI, RW_TMP = \
     78, 81, 84, 87, 90, 171, 180, 183, 186
 N_RW = 200
 STIFF_RK4 = 2.0    # explicit RK4 while h * (friction stiffness) <= this (|R(-2)| = 1/3)
-STUCK_STRIDE = 4.0  # steps while stuck are this much longer (only motors move)
-RADAU_STRIDE = 2.0  # implicit (order 5) steps in stiff phases are this much longer
+STUCK_STRIDE = 2.0  # steps while stuck are this much longer (only motors move)
+RADAU_STRIDE = 2.0
 
 
 @jit
@@ -740,7 +741,7 @@ def _guards(P, mode, y, ist, inp, aux, ref, g, dy, s, fz, n, N, c, W, al, fr, u_
 
 @jit
 def _set_reference(P, mode, y, ist, inp, ref):
-    """Reference values at a step start for the sign-change guards."""
+    """Store the reference values of the sign-change guards at a step start."""
     for j in range(3):
         lvx, lvy = _leg_velocity(P, y, j)
         ref[2 * j] = lvx
@@ -814,7 +815,7 @@ def _start_from_rest(P, y, ist, aux, kind, u):
 @jit
 def _rest(P, y, ist, inp, aux, t, evlog, ev_t, ev_kind, ev_leg, ev_n, ev_counts,
           s, fz, n, N, c, W, al, u_tmp, f_tmp, gw):
-    """The platform has come to rest: stick, or start again at once (locomotion)."""
+    """Bring the platform to rest: it sticks, or starts again at once (locomotion)."""
     y[VX] = 0.0
     y[VY] = 0.0
     y[WZ] = 0.0
@@ -1025,8 +1026,85 @@ def _log_cycles(y0, y1, h, t0, ist, aux, cyc, cyc_n):
 
 
 @jit
+def _motor_guards(P, mode, y0, tau, ist, inp, aux, wk, u_tmp, f_tmp, gw):
+    """
+    Evaluate the guards that depend on the motors alone, tau after y0.
+
+    Returns (contact guard, stick margin).
+
+    Normal forces and the load do not depend on the platform's own motion,
+    so these guards can be checked inside a step cheaply (see advance).
+    """
+    s = wk[0, :3]
+    fz = wk[1, :3]
+    n = wk[2, :3]
+    N = wk[3, :3]
+    c = wk[5, :3]
+    W = wk[6, :3]
+    th = wk[7, :3]
+    om = wk[8, :3]
+    al = wk[9, :3]
+    _motor_at(P, y0, ist, inp, tau, th, om, al)
+    _platform_loads(P, th, om, al, s, fz, n, N, c, W)
+    wsum = N[0] + N[1] + N[2]
+    g_tip = min(N[0], min(N[1], N[2])) / (abs(wsum) + 1e-300)
+    g_stick = 1.0
+    if mode == STUCK:
+        phi, _kind = stick_gauge(P, W, c, aux[A_WARM:A_WARM + 3], u_tmp, f_tmp, gw)
+        g_stick = 1.0 - phi
+    return g_tip, g_stick
+
+
+@jit
+def _interior_dip(a, b, c):
+    """
+    Fraction in (0, 1) where a guard sampled a, b, c at 0, 1/2, 1 may dip to <= 0 inside.
+
+    Returns -1 if the parabola through the samples stays positive; the caller
+    checks the guard there (a window shorter than a step must not be missed).
+    """
+    if b <= 0.0:
+        return 0.5
+    A = 2.0 * a - 4.0 * b + 2.0 * c
+    B = -3.0 * a + 4.0 * b - c
+    if A <= 0.0:
+        return -1.0
+    ts = -B / (2.0 * A)
+    if not (0.0 < ts < 1.0):
+        return -1.0
+    if a + B * ts + A * ts * ts <= 0.0:
+        return ts
+    return -1.0
+
+
+@jit
+def _emit_samples(y0, y1, h, t0, smp_t, smp_out, smp_n):
+    """
+    Fill the samples in (t0, t0 + h] by dense output.
+
+    Cubic Hermite on positions and angles (from their rates), linear on
+    rates and work integrals.
+    """
+    if h <= 0.0:
+        return
+    while smp_n[0] < smp_t.shape[0] and smp_t[smp_n[0]] <= t0 + h:
+        k = smp_n[0]
+        tau = min(max(smp_t[k] - t0, 0.0), h)
+        w = tau / h
+        for a in range(3):
+            smp_out[k, X + a] = _hermite(tau, h, y0[X + a], y0[VX + a], y1[X + a], y1[VX + a])
+            smp_out[k, VX + a] = (1.0 - w) * y0[VX + a] + w * y1[VX + a]
+            smp_out[k, TH + a] = _hermite(tau, h, y0[TH + a], y0[OM + a], y1[TH + a],
+                                          y1[OM + a])
+            smp_out[k, OM + a] = (1.0 - w) * y0[OM + a] + w * y1[OM + a]
+        smp_out[k, EAPP] = (1.0 - w) * y0[EAPP] + w * y1[EAPP]
+        smp_out[k, EFRIC] = (1.0 - w) * y0[EFRIC] + w * y1[EFRIC]
+        smp_n[0] += 1
+
+
+@jit
 def _quiet(y, ist, inp):
-    """True if nothing can change: platform at rest or tipped, motors not moving."""
+    """Tell whether nothing can change: platform at rest or tipped, motors not moving."""
     if ist[I_MODE] != STUCK and ist[I_MODE] != TIPPED:
         return False
     for i in range(3):
@@ -1059,41 +1137,55 @@ def _last_good_step(P, mode, y, lo, hi, ist, inp, aux, y1, yt, wk, ref, rw):
     return good
 
 
+N_WS = 500   # size of the kernel workspace (see advance)
+
+
+def new_workspace():
+    """Workspace vector for :func:`advance` (reused across calls: no allocation per call)."""
+    return np.zeros(N_WS)
+
+
 @jit
-def advance(P, y, ist, aux, inp, t_end, ev_t, ev_kind, ev_leg, ev_n, ev_counts, cyc, cyc_n):
+def advance(P, y, ist, aux, inp, t_end, ev_t, ev_kind, ev_leg, ev_n, ev_counts, cyc, cyc_n,
+            ws, smp_t, smp_out, smp_n):
     """
     Integrate the platform in place from aux[A_T] to t_end; return a status code.
 
     Inputs inp: motor accelerations [rad/s^2] (ideal speeds) or voltages [V].
     Events go to the ring buffer (ev_t, ev_kind, ev_leg) with totals in ev_n
     and per-kind counts in ev_counts; revolutions of motor ist[I_REF] to cyc.
+    ws: workspace from new_workspace().  Sample times smp_t (increasing, may be
+    empty) are filled into smp_out[k] by dense output within the steps, from
+    index smp_n[0] on (so sampling does not shorten the steps).
     """
-    y1 = np.empty(NY)
-    k1 = np.empty(NY)
-    wk = np.zeros((10, 8))
-    rw = np.zeros(N_RW)
-    gw = np.zeros(GAUGE_WORK)
-    yt = np.empty(NY)
-    ylo = np.empty(NY)
-    dyt = np.empty(NY)
-    s = np.empty(3)
-    fz = np.empty(3)
-    n = np.empty(3)
-    N = np.empty(3)
-    c = np.empty(3)
-    W = np.empty(3)
-    al = np.empty(3)
-    fr = np.empty(6)
-    u_tmp = np.empty(3)
-    f_tmp = np.empty(6)
-    ref = np.zeros(12)
-    ut0 = np.empty(3)
-    dut = np.empty(3)
-    Jdum = np.empty((3, 3))
-    g0 = np.empty(NG)
-    g1 = np.empty(NG)
-    gt = np.empty(NG)
-    glo = np.empty(NG)
+    y1 = ws[0:14]
+    k1 = ws[14:28]
+    yt = ws[28:42]
+    ylo = ws[42:56]
+    dyt = ws[56:70]
+    s = ws[70:73]
+    fz = ws[73:76]
+    n = ws[76:79]
+    N = ws[79:82]
+    c = ws[82:85]
+    W = ws[85:88]
+    al = ws[88:91]
+    fr = ws[91:97]
+    u_tmp = ws[97:100]
+    f_tmp = ws[100:106]
+    ref = ws[106:118]
+    g0 = ws[118:127]
+    g1 = ws[127:136]
+    gt = ws[136:145]
+    glo = ws[145:154]
+    ut0 = ws[154:157]
+    dut = ws[157:160]
+    Jdum = ws[160:169].reshape((3, 3))
+    wk = ws[169:249].reshape((10, 8))
+    rw = ws[249:249 + N_RW]
+    gw = ws[249 + N_RW:249 + N_RW + GAUGE_WORK]
+    for q in range(106, 118):
+        ref[q - 106] = 0.0
     # motors that were stuck may start under a new voltage
     if ist[I_INPUT] == INPUT_VOLTAGE:
         for i in range(3):
@@ -1107,6 +1199,10 @@ def advance(P, y, ist, aux, inp, t_end, ev_t, ev_kind, ev_leg, ev_n, ev_counts, 
     while aux[A_T] < t_end:
         t0 = aux[A_T]
         if _quiet(y, ist, inp):
+            while smp_n[0] < smp_t.shape[0] and smp_t[smp_n[0]] <= t_end:
+                for a in range(NY):
+                    smp_out[smp_n[0], a] = y[a]
+                smp_n[0] += 1
             aux[A_T] = t_end
             break
         mode = ist[I_MODE]
@@ -1222,6 +1318,30 @@ def advance(P, y, ist, aux, inp, t_end, ev_t, ev_kind, ev_leg, ev_n, ev_counts, 
             forced = True
         _guards(P, mode, y1, ist, inp, aux, ref, g1, dyt, s, fz, n, N, c, W, al, fr,
                 u_tmp, f_tmp, gw)
+        if mode != TIPPED and not forced:
+            # a motor-driven guard may dip below zero and recover within the step
+            gmt, gms = _motor_guards(P, mode, y, 0.5 * h, ist, inp, aux, wk, u_tmp, f_tmp, gw)
+            split = 2.0
+            if g0[G_TIP] > 0.0 and g1[G_TIP] > 0.0:
+                ts = _interior_dip(g0[G_TIP], gmt, g1[G_TIP])
+                if ts > 0.0:
+                    split = ts
+            if mode == STUCK and g0[G_STICK] > 0.0 and g1[G_STICK] > 0.0:
+                ts = _interior_dip(g0[G_STICK], gms, g1[G_STICK])
+                if 0.0 < ts < split:
+                    split = ts
+            if split < 1.0:
+                gmt, gms = _motor_guards(P, mode, y, split * h, ist, inp, aux, wk, u_tmp, f_tmp,
+                                         gw)
+                if gmt <= 0.0 or gms <= 0.0:
+                    # the window is real: end the step there, the root finder takes over
+                    h = split * h
+                    if not _step(P, mode, y, h, ist, inp, aux, y1, wk, ref, rw):
+                        h = _last_good_step(P, mode, y, 0.0, h, ist, inp, aux, y1, yt, wk,
+                                            ref, rw)
+                        forced = True
+                    _guards(P, mode, y1, ist, inp, aux, ref, g1, dyt, s, fz, n, N, c, W, al,
+                            fr, u_tmp, f_tmp, gw)
         first = -1
         best = 2.0
         for k in range(NG):
@@ -1231,6 +1351,7 @@ def advance(P, y, ist, aux, inp, t_end, ev_t, ev_kind, ev_leg, ev_n, ev_counts, 
                     best = frac
                     first = k
         if first < 0 and not forced:
+            _emit_samples(y, y1, h, t0, smp_t, smp_out, smp_n)
             _log_cycles(y, y1, h, t0, ist, aux, cyc, cyc_n)
             for a in range(NY):
                 y[a] = y1[a]
@@ -1323,6 +1444,7 @@ def advance(P, y, ist, aux, inp, t_end, ev_t, ev_kind, ev_leg, ev_n, ev_counts, 
             _guards(P, mode, y1, ist, inp, aux, ref, g1, dyt, s, fz, n, N, c, W, al, fr,
                     u_tmp, f_tmp, gw)
         # accept the state just past the root (or at the last step that exists)
+        _emit_samples(y, y1, hi, t0, smp_t, smp_out, smp_n)
         _log_cycles(y, y1, hi, t0, ist, aux, cyc, cyc_n)
         for a in range(NY):
             y[a] = y1[a]
@@ -1349,7 +1471,7 @@ def advance(P, y, ist, aux, inp, t_end, ev_t, ev_kind, ev_leg, ev_n, ev_counts, 
 @jit
 def contact_report(P, y, ist, inp, aux, N_out, f_out, sliding):
     """
-    Normal forces, friction forces on the base (base_link) and sliding flags per leg.
+    Report normal forces, friction forces on the base (base_link) and sliding flags.
 
     Stuck: the equal-utilisation distribution of the gauge (friction.py);
     sliding/pivot: Coulomb forces of the moving legs and the force the pivot
@@ -1384,3 +1506,19 @@ def contact_report(P, y, ist, inp, aux, N_out, f_out, sliding):
         for j in range(3):
             sliding[j] = j != mode - PIVOT_A
     return phi
+
+
+@jit
+def advance_sampled(P, y, ist, aux, inp, times, out, ev_t, ev_kind, ev_leg, ev_n, ev_counts,
+                    cyc, cyc_n, ws):
+    """Advance to times[-1], filling out[k] with the (dense-output) state at times[k]."""
+    done = np.zeros(1, dtype=np.int64)
+    while done[0] < times.shape[0] and times[done[0]] <= aux[A_T]:
+        for a in range(NY):
+            out[done[0], a] = y[a]
+        done[0] += 1
+    if times.shape[0] == 0:
+        return STATUS_OK, 0
+    status = advance(P, y, ist, aux, inp, times[times.shape[0] - 1], ev_t, ev_kind, ev_leg,
+                     ev_n, ev_counts, cyc, cyc_n, ws, times, out, done)
+    return status, done[0]

@@ -15,7 +15,7 @@ i = (V - k_T theta') / R and T = k_T i.
 import math
 
 from ._jit import jit
-from .model import I_B, I_C, I_g, I_J, I_KT, I_m, I_r, I_R
+from .model import I_B, I_C, I_g, I_J, I_KT, I_m, I_R, I_r
 
 __all__ = [
     'motor_acceleration', 'motor_drive', 'motor_torque', 'steady_state_speed',

@@ -128,6 +128,10 @@ class PlatformSimulator:
         self._ev_kind = np.zeros(event_capacity, dtype=np.int64)
         self._ev_leg = np.zeros(event_capacity, dtype=np.int64)
         self._cyc = np.zeros((cycle_capacity, 4))
+        self._ws = K.new_workspace()
+        self._no_t = np.zeros(0)
+        self._no_out = np.zeros((0, K.NY))
+        self._no_n = np.zeros(1, dtype=np.int64)
         self.reset()
 
     # -- state ---------------------------------------------------------------
@@ -284,11 +288,28 @@ class PlatformSimulator:
             return
         status = K.advance(self._P, self._y, self._ist, self._aux, self._inp, float(t_end),
                            self._ev_t, self._ev_kind, self._ev_leg, self._ev_n,
-                           self._ev_counts, self._cyc, self._cyc_n)
+                           self._ev_counts, self._cyc, self._cyc_n, self._ws,
+                           self._no_t, self._no_out, self._no_n)
         if status == K.STATUS_ZENO:
             raise SimulationError(f'event cascade at t = {self.t:.9g} s (state {self.state})')
         if status == K.STATUS_NONFINITE:
             raise SimulationError(f'non-finite state at t = {self.t:.9g} s')
+
+    def advance_sampled(self, times):
+        """Integrate through the increasing sample ``times``; return the (n, 14) states there."""
+        times = np.ascontiguousarray(times, dtype=float)
+        if times.ndim != 1 or not np.all(np.isfinite(times)) or np.any(np.diff(times) < 0):
+            raise ValueError('sample times must be a finite, non-decreasing 1-D array')
+        out = np.empty((len(times), K.NY))
+        status, done = K.advance_sampled(self._P, self._y, self._ist, self._aux, self._inp,
+                                         times, out, self._ev_t, self._ev_kind, self._ev_leg,
+                                         self._ev_n, self._ev_counts, self._cyc, self._cyc_n,
+                                         self._ws)
+        if status == K.STATUS_ZENO:
+            raise SimulationError(f'event cascade at t = {self.t:.9g} s (state {self.state})')
+        if status == K.STATUS_NONFINITE:
+            raise SimulationError(f'non-finite state at t = {self.t:.9g} s')
+        return out
 
     def advance(self, duration):
         """Integrate for ``duration`` seconds."""
@@ -311,7 +332,7 @@ class PlatformSimulator:
 
     # -- reports -------------------------------------------------------------
     def leg_forces(self):
-        """Normal and friction forces of legs A, B, C now (:class:`LegReport`)."""
+        """Return the normal and friction forces of legs A, B, C (:class:`LegReport`)."""
         N = np.zeros(3)
         f = np.zeros(6)
         sliding = np.zeros(3, dtype=np.bool_)
@@ -333,6 +354,23 @@ class PlatformSimulator:
             return np.array([motor_torque(self._P, om[i], self._inp[i]) for i in range(3)])
         al = self._inp
         return (mo.J * al + p.m * p.g * p.r * np.sin(th) + mo.c * np.sign(om) + mo.b * om)
+
+
+_WARM = []
+
+
+def warm_up():
+    """Load the compiled kernels (numba cache) once, so timings exclude it."""
+    if _WARM:
+        return
+    from ..params import load_params
+    sim = PlatformSimulator(load_params())
+    sim.set_motor_speeds((-1100.0, 0.0, 1100.0))
+    sim.advance_sampled(np.array([2e-3, 4e-3]))
+    sim.leg_forces()
+    sim.set_voltages((1.0, 0.0, -1.0))
+    sim.advance(1e-3)
+    _WARM.append(True)
 
 
 def simulate(params, duration, omega=None, voltage=None, phase=None, alpha=None,
@@ -370,16 +408,14 @@ def simulate(params, duration, omega=None, voltage=None, phase=None, alpha=None,
     times = np.minimum(np.arange(n) * sample_dt, duration)
     if times[-1] < duration:
         times = np.append(times, duration)
-    pose = np.empty((len(times), 3))
-    twist = np.empty((len(times), 3))
-    ang = np.empty((len(times), 3))
-    spd = np.empty((len(times), 3))
+    warm_up()
     wall0 = time.perf_counter()
-    for k, tk in enumerate(times):
-        sim.advance_to(tk)
-        pose[k], twist[k] = sim.pose, sim.twist
-        ang[k], spd[k] = sim.motor_angles, sim.motor_speeds
+    states = sim.advance_sampled(times)
     wall = time.perf_counter() - wall0
+    pose = states[:, K.X:K.X + 3]
+    twist = states[:, K.VX:K.VX + 3]
+    ang = states[:, K.TH:K.TH + 3]
+    spd = states[:, K.OM:K.OM + 3]
     return SimulationResult(
         t=times, pose=pose, twist=twist, motor_angle=ang, motor_speed=spd, cycles=sim.cycles,
         events=sim.pop_events(), event_counts=sim.event_counts, tipped=sim.tipped,
