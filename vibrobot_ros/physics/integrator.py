@@ -1196,6 +1196,8 @@ def advance(P, y, ist, aux, inp, t_end, ev_t, ev_kind, ev_leg, ev_n, ev_counts, 
     stalls = 0
     need_check = True
     have_g = False
+    prev_t = -math.inf
+    prev_s1 = ws[169 + 80 + N_RW + GAUGE_WORK:169 + 80 + N_RW + GAUGE_WORK + 3]
     while aux[A_T] < t_end:
         t0 = aux[A_T]
         if _quiet(y, ist, inp):
@@ -1273,6 +1275,7 @@ def advance(P, y, ist, aux, inp, t_end, ev_t, ev_kind, ev_leg, ev_n, ev_counts, 
             _slide_rhs(P, ut0, c, W, dut, Jdum, False, fr, ref)
             stopped = False
             h_nom = h
+            quad = reuse and t0 > prev_t   # last step accepted in this state: rates known
             for j in range(3):
                 xj = P[I_LEG + 2 * j]
                 yj = P[I_LEG + 2 * j + 1]
@@ -1284,14 +1287,23 @@ def advance(P, y, ist, aux, inp, t_end, ev_t, ev_kind, ev_leg, ev_n, ev_counts, 
                 sa = math.sqrt(ajx * ajx + ajy * ajy)
                 ref[10] = max(ref[10], sa * h_nom)
                 va = vjx * ajx + vjy * ajy
+                # speed along the track: s' = a . v / |v|, s'' from the last step
+                s1 = va / sv if sv > 0.0 else 0.0
+                s2 = (s1 - prev_s1[j]) / (t0 - prev_t) if quad else 0.0
+                prev_s1[j] = s1
                 if va < 0.0 and sv <= STOP_SPEED * sa * h_nom:
                     stopped = True
                 elif va < 0.0:
-                    tau = -sv * sv / va
+                    tau = -sv / s1
+                    err = tau * wmax      # error of the linear prediction ~ tau omega
+                    disc = s1 * s1 - 2.0 * s2 * sv
+                    if quad and disc >= 0.0:
+                        tau = 2.0 * sv / (-s1 + math.sqrt(disc))
+                        err = err * err   # the quadratic one errs by ~ (tau omega)^2
                     if tau < h:
-                        # the linear prediction errs by ~ tau * omega (the forcing's
-                        # curvature): stay that far short of it
-                        h = tau * max(0.5, min(STOP_AIM, 1.0 - tau * wmax))
+                        # stay short of the predicted stop by the prediction's error
+                        h = tau * max(0.5, min(STOP_AIM, 1.0 - err))
+            prev_t = t0
             if stopped:
                 for k in range(NG):
                     g0[k] = 1.0
