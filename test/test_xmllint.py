@@ -1,8 +1,6 @@
 """package.xml files: well formed, format 3, with the fields ament and colcon need."""
 
 import os
-import shutil
-import subprocess
 import xml.etree.ElementTree as ET
 
 import pytest
@@ -34,9 +32,11 @@ def test_package_xml(path):
 
 @pytest.mark.linter
 @pytest.mark.xmllint
-@pytest.mark.skipif(shutil.which('xmllint') is None, reason='xmllint not installed')
-def test_xmllint():
-    paths = [os.path.join(ROOT, p) for p in sorted(PACKAGES)]
-    result = subprocess.run(['xmllint', '--noout', '--nonet', *paths],
-                            capture_output=True, text=True)
-    assert result.returncode == 0, result.stderr
+@pytest.mark.parametrize('path', sorted(PACKAGES))
+def test_catkin_pkg_accepts(path):
+    """Parse as colcon and ament do (catkin_pkg validates the format-3 rules)."""
+    from catkin_pkg.package import parse_package
+    package = parse_package(os.path.join(ROOT, path))
+    package.validate()
+    assert package.name == PACKAGES[path][0]
+    assert package.package_format == 3
