@@ -134,6 +134,13 @@ class PlatformSimulator:
         self._no_n = np.zeros(1, dtype=np.int64)
         self.reset()
 
+    def set_params(self, params):
+        """Use new (validated) parameters from now on; the state is kept."""
+        P = build_parameter_vector(params)
+        self.params = params
+        self._P = P
+        self._update_scale()
+
     # -- state ---------------------------------------------------------------
     def reset(self, pose=(0.0, 0.0, 0.0), phases=(0.0, 0.0, 0.0)):
         """Put the platform at rest at ``pose`` with motors stopped at ``phases`` [rad]."""
