@@ -114,7 +114,7 @@ class PlatformSimulator:
 
     """
 
-    def __init__(self, params, steps_per_cycle=32, max_step=1e-3, event_capacity=65536,
+    def __init__(self, params, steps_per_cycle=24, max_step=1e-3, event_capacity=65536,
                  cycle_capacity=1 << 20):
         if not (steps_per_cycle >= 8 and math.isfinite(steps_per_cycle)):
             raise ValueError(f'steps_per_cycle must be >= 8, got {steps_per_cycle!r}')
@@ -381,7 +381,7 @@ def warm_up():
 
 
 def simulate(params, duration, omega=None, voltage=None, phase=None, alpha=None,
-             sample_dt=None, steps_per_cycle=32, reference_motor=None):
+             sample_dt=None, steps_per_cycle=24, reference_motor=None):
     """
     Run the platform from rest for ``duration`` seconds and return a :class:`SimulationResult`.
 
