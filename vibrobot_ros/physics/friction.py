@@ -415,6 +415,9 @@ def stick_gauge(P, W, c, u_warm, u_out, f_out, gw):
         _leave_kink(X, Y, c, Ws, jmin, u)
         h = _smooth_minimum(X, Y, c, Ws, u, g, Hm, trial)
     phi = 1.0 / h
+    r0 = Ws[0]
+    r1 = Ws[1]
+    r2 = Ws[2]
     for j in range(3):
         vx = u[0] - u[2] * Y[j]
         vy = u[1] + u[2] * X[j]
@@ -425,6 +428,24 @@ def stick_gauge(P, W, c, u_warm, u_out, f_out, gw):
         else:
             f_out[2 * j] = 0.0
             f_out[2 * j + 1] = 0.0
+        r0 -= f_out[2 * j]
+        r1 -= f_out[2 * j + 1]
+        r2 -= X[j] * f_out[2 * j + 1] - Y[j] * f_out[2 * j]
+    # Newton stops where h no longer decreases in floating point (~1e-10 of the
+    # load); remove that residual of sum J_j^T f_j = W by the least-norm change
+    # f_j += J_j K^-1 r, K = sum J_j^T J_j (the forces move by ~1e-10 of phi c_j)
+    k02 = -(Y[0] + Y[1] + Y[2])
+    k12 = X[0] + X[1] + X[2]
+    k22 = 0.0
+    for j in range(3):
+        k22 += X[j] * X[j] + Y[j] * Y[j]
+    det = 3.0 * (3.0 * k22 - k12 * k12) - k02 * k02 * 3.0
+    q0 = ((3.0 * k22 - k12 * k12) * r0 + k02 * k12 * r1 - k02 * 3.0 * r2) / det
+    q1 = (k02 * k12 * r0 + (3.0 * k22 - k02 * k02) * r1 - 3.0 * k12 * r2) / det
+    q2 = (-k02 * 3.0 * r0 - 3.0 * k12 * r1 + 9.0 * r2) / det
+    for j in range(3):
+        f_out[2 * j] += q0 - q2 * Y[j]
+        f_out[2 * j + 1] += q1 + q2 * X[j]
     for a in range(3):
         u_out[a] = u[a]
     return phi, KIND_SMOOTH

@@ -39,7 +39,7 @@ from .actuation import motor_loads, planar_wrench
 from .contact import normal_forces
 from .friction import GAUGE_WORK, slip_direction, stick_gauge
 from .model import I_C, I_IROT, I_LEG, I_LSCALE, I_MH, I_mu
-from .motor import motor_acceleration, motor_drive
+from .motor import motor_acceleration, motor_acceleration_on, motor_drive, motor_sense
 
 __all__ = [
     'EVENT_NAMES', 'MODE_NAMES', 'advance', 'advance_sampled', 'contact_report', 'new_state',
@@ -76,6 +76,7 @@ NG = 9
 
 STATUS_OK, STATUS_ZENO, STATUS_NONFINITE = 0, 1, 2
 _SEED = 1e-12          # velocity seed after a start from rest, relative to A_VSCALE
+_SEED_MOVING = 1e-8    # seed of a leg that starts while others move, relative to their speed
 _STOP_TOL = 1e-6       # a leg is at rest below this fraction of the step's leg speeds
 STOP_SPEED = 1e-8      # ... or below this fraction of one step's velocity change
 STOP_AIM = 0.999       # steps end this fraction of the way to a predicted stop
@@ -140,14 +141,18 @@ def _motor_at(P, y0, ist, inp, tau, th, om, al):
             al[i] = 0.0
             continue
         V = inp[i]
-        a1 = motor_acceleration(P, t0, w0, V, False)
-        a2 = motor_acceleration(P, t0 + 0.5 * tau * w0, w0 + 0.5 * tau * a1, V, False)
-        a3 = motor_acceleration(P, t0 + 0.5 * tau * (w0 + 0.5 * tau * a1),
-                                w0 + 0.5 * tau * a2, V, False)
-        a4 = motor_acceleration(P, t0 + tau * (w0 + 0.5 * tau * a2), w0 + tau * a3, V, False)
+        # the Coulomb torque keeps the branch of the step start, so that a stop
+        # inside the step is a smooth zero of omega for the motor-stop guard
+        sense = motor_sense(P, t0, w0, V)
+        a1 = motor_acceleration_on(P, t0, w0, V, sense)
+        a2 = motor_acceleration_on(P, t0 + 0.5 * tau * w0, w0 + 0.5 * tau * a1, V, sense)
+        a3 = motor_acceleration_on(P, t0 + 0.5 * tau * (w0 + 0.5 * tau * a1),
+                                   w0 + 0.5 * tau * a2, V, sense)
+        a4 = motor_acceleration_on(P, t0 + tau * (w0 + 0.5 * tau * a2), w0 + tau * a3, V,
+                                   sense)
         th[i] = t0 + tau * w0 + tau * tau / 6.0 * (a1 + a2 + a3)
         om[i] = w0 + tau / 6.0 * (a1 + 2.0 * a2 + 2.0 * a3 + a4)
-        al[i] = motor_acceleration(P, th[i], om[i], V, False)
+        al[i] = motor_acceleration_on(P, th[i], om[i], V, sense)
 
 
 @jit
@@ -180,10 +185,12 @@ def _slide_rhs(P, u, c, W, du, Jm, want_jac, fr, ref):
 
     ref (6) holds the leg velocities at the step start.  Inside a step each
     leg keeps the friction branch it started on: f_j = -c_j sigma_j v_j/|v_j|
-    with sigma_j = sign(v_j . ref_j).  That is the exact law up to the instant
-    a leg stops (sigma = 1) and continues it smoothly through the stop, so a
-    step across a stop has a solution and the stop guard v_j . ref_j finds
-    the instant as a plain root.  Pass ref = 0 for the plain law.
+    with sigma_j = -1 once v_j has passed through zero (nearly anti-parallel
+    to ref_j), else 1.  That is the exact law up to the instant a leg stops
+    and continues it smoothly through the stop, so a step across a stop has a
+    solution and the stop guard v_j . ref_j finds the instant as a plain
+    root; a leg that only turns keeps the plain law.  Pass ref = 0 for the
+    plain law.
     """
     Mh = P[I_MH]
     Iz = P[I_IROT]
@@ -208,8 +215,9 @@ def _slide_rhs(P, u, c, W, du, Jm, want_jac, fr, ref):
         fy = 0.0
         if spd > 0.0:
             cj = c[j]
-            if lvx * ref[2 * j] + lvy * ref[2 * j + 1] < 0.0:
-                cj = -cj
+            dot = lvx * ref[2 * j] + lvy * ref[2 * j + 1]
+            if dot < 0.0 and abs(lvx * ref[2 * j + 1] - lvy * ref[2 * j]) <= -0.5 * dot:
+                cj = -cj      # passed through zero (nearly anti-parallel): continue
             nx = lvx / spd
             ny = lvy / spd
             fx = -cj * nx
@@ -568,6 +576,10 @@ def _step_slide(P, y0, h, ist, inp, aux, y1, wk, ref, rw, implicit):
         for a in range(3):
             Z[3 * i + a] = cst[i] * h * du[a]
     scale = abs(u0[0]) + abs(u0[1]) + abs(u0[2]) * P[I_LSCALE] + 1e-30
+    # absolute floor: the rounding level of a step's velocity change (a grazing start
+    # changes the velocity by little more than that)
+    floor = 1e-14 * h * (abs(WS[2, 0]) + abs(WS[2, 1]) + CS[2, 0] + CS[2, 1] + CS[2, 2]) \
+        / P[I_MH]
     converged = False
     for _it in range(25):
         for i in range(3):
@@ -595,7 +607,7 @@ def _step_slide(P, y0, h, ist, inp, aux, y1, wk, ref, rw, implicit):
             zn = max(zn, abs(Z[q]))
         if not math.isfinite(dn):
             return False
-        if dn <= 1e-13 * (scale + zn):
+        if dn <= 1e-13 * (scale + zn) + floor:
             converged = True
             break
     if not converged:
@@ -834,14 +846,13 @@ def _rest(P, y, ist, inp, aux, t, evlog, ev_t, ev_kind, ev_leg, ev_n, ev_counts,
 
 
 @jit
-def _slip_leg(P, y, ist, aux, j, h, c, W):
+def _slip_leg(P, y, ist, aux, j, c, W):
     """
     Leg j (at rest while the body moves) cannot hold: start it sliding.
 
     Its direction d solves (lam I + c_j G) d = b (friction.slip_direction) with
-    G = J_j M^-1 J_j^T and b the leg's acceleration without its own friction.
-    The body twist is advanced by a tiny Taylor step along the resulting
-    acceleration so that leg j moves along d.
+    G = J_j M^-1 J_j^T and b the leg's acceleration without its own friction;
+    the leg is given a seed velocity along d.
     """
     Mh = P[I_MH]
     Iz = P[I_IROT]
@@ -878,18 +889,17 @@ def _slip_leg(P, y, ist, aux, j, h, c, W):
     g01 = -xj * yj / Iz
     g11 = 1.0 / Mh + xj * xj / Iz
     d0, d1, lam = slip_direction(g00, g01, g11, b0, b1, c[j])
-    # acceleration with leg j's friction -c_j d
-    fx = -c[j] * d0
-    fy = -c[j] * d1
-    ax += fx / Mh
-    ay += fy / Mh
-    aw += (xj * fy - yj * fx) / Iz
-    eps = _SEED * aux[A_VSCALE]
-    dt = eps / lam if lam > 0.0 else 0.0
-    dt = min(dt, 1e-6 * h)
-    y[VX] += dt * (cp * ax - sp * ay)
-    y[VY] += dt * (sp * ax + cp * ay)
-    y[WZ] += dt * aw
+    # give leg j (at rest) the seed velocity eps along d: a translation of the
+    # body by eps d (the other legs, which move, change negligibly).  The seed
+    # must stand well above the rounding of the body velocity (the state holds
+    # world velocities of the moving legs' size), else its direction is noise.
+    vmax = 0.0
+    for k in range(3):
+        lvx, lvy = _leg_velocity(P, y, k)
+        vmax = max(vmax, math.sqrt(lvx * lvx + lvy * lvy))
+    eps = max(_SEED * aux[A_VSCALE], _SEED_MOVING * vmax)
+    y[VX] += eps * (cp * d0 - sp * d1)
+    y[VY] += eps * (sp * d0 + cp * d1)
     ist[I_MODE] = SLIDE
 
 
@@ -943,8 +953,12 @@ def _resolve(P, y, ist, inp, aux, t, h, g, ref, ev_t, ev_kind, ev_leg, ev_n, ev_
         nstop = 0
         jstop = -1
         for j in range(3):
+            # at rest: slow, and slowing down (a leg that has just started from rest
+            # is as slow, but speeding up: it must not be stopped again)
             lvx, lvy = _leg_velocity(P, y, j)
-            if math.sqrt(lvx * lvx + lvy * lvy) <= _STOP_TOL * vref:
+            sp_now = math.sqrt(lvx * lvx + lvy * lvy)
+            sp_ref = math.sqrt(ref[2 * j] ** 2 + ref[2 * j + 1] ** 2)
+            if sp_now <= _STOP_TOL * vref and sp_now <= sp_ref:
                 nstop += 1
                 jstop = j
         if nstop >= 2:
@@ -966,7 +980,7 @@ def _resolve(P, y, ist, inp, aux, t, h, g, ref, ev_t, ev_kind, ev_leg, ev_n, ev_
                 ist[I_MODE] = PIVOT_A + j
                 _log_event(t, EV_PIVOT, j, ev_t, ev_kind, ev_leg, ev_n, ev_counts)
             else:
-                _slip_leg(P, y, ist, aux, j, h, c, W)
+                _slip_leg(P, y, ist, aux, j, c, W)
                 _log_event(t, EV_LEG_SLIP, j, ev_t, ev_kind, ev_leg, ev_n, ev_counts)
         return
     # pivot about leg j
@@ -976,7 +990,7 @@ def _resolve(P, y, ist, inp, aux, t, h, g, ref, ev_t, ev_kind, ev_leg, ev_n, ev_
               s, fz, n, N, c, W, al, u_tmp, f_tmp, gw)
     elif g[G_STICK] <= 0.0:
         _loads(P, y, ist, inp, s, fz, n, N, c, W, al)
-        _slip_leg(P, y, ist, aux, j, h, c, W)
+        _slip_leg(P, y, ist, aux, j, c, W)
         _log_event(t, EV_PIVOT_SLIP, j, ev_t, ev_kind, ev_leg, ev_n, ev_counts)
 
 
@@ -1197,6 +1211,7 @@ def advance(P, y, ist, aux, inp, t_end, ev_t, ev_kind, ev_leg, ev_n, ev_counts, 
     need_check = True
     have_g = False
     prev_t = -math.inf
+    fresh = False        # a resolution just seeded velocities: no stop test this step
     prev_s1 = ws[169 + 80 + N_RW + GAUGE_WORK:169 + 80 + N_RW + GAUGE_WORK + 3]
     while aux[A_T] < t_end:
         t0 = aux[A_T]
@@ -1255,6 +1270,7 @@ def advance(P, y, ist, aux, inp, t_end, ev_t, ev_kind, ev_leg, ev_n, ev_counts, 
                 g0[G_REV] = 1.0
                 _resolve(P, y, ist, inp, aux, t0, h, g0, ref, ev_t, ev_kind, ev_leg, ev_n,
                          ev_counts, dyt, s, fz, n, N, c, W, al, fr, u_tmp, f_tmp, gw)
+                fresh = True
                 stalls += 1
                 if stalls > 50:
                     ist[I_STATUS] = STATUS_ZENO
@@ -1291,7 +1307,7 @@ def advance(P, y, ist, aux, inp, t_end, ev_t, ev_kind, ev_leg, ev_n, ev_counts, 
                 s1 = va / sv if sv > 0.0 else 0.0
                 s2 = (s1 - prev_s1[j]) / (t0 - prev_t) if quad else 0.0
                 prev_s1[j] = s1
-                if va < 0.0 and sv <= STOP_SPEED * sa * h_nom:
+                if va < 0.0 and sv <= STOP_SPEED * sa * h_nom and not fresh:
                     stopped = True
                 elif va < 0.0:
                     tau = -sv / s1
@@ -1312,6 +1328,7 @@ def advance(P, y, ist, aux, inp, t_end, ev_t, ev_kind, ev_leg, ev_n, ev_counts, 
                 _resolve(P, y, ist, inp, aux, t0, h_nom, g0, ref, ev_t, ev_kind, ev_leg, ev_n,
                          ev_counts, dyt, s, fz, n, N, c, W, al, fr, u_tmp, f_tmp, gw)
                 need_check = True
+                fresh = True
                 stalls += 1
                 if stalls > 50:
                     ist[I_STATUS] = STATUS_ZENO
@@ -1374,6 +1391,7 @@ def advance(P, y, ist, aux, inp, t_end, ev_t, ev_kind, ev_leg, ev_n, ev_counts, 
             stalls = 0
             need_check = False
             have_g = True
+            fresh = False
             continue
         hi = h
         if first >= 0:
@@ -1470,6 +1488,7 @@ def advance(P, y, ist, aux, inp, t_end, ev_t, ev_kind, ev_leg, ev_n, ev_counts, 
         _resolve(P, y, ist, inp, aux, aux[A_T], h, g1, ref, ev_t, ev_kind, ev_leg, ev_n,
                  ev_counts, dyt, s, fz, n, N, c, W, al, fr, u_tmp, f_tmp, gw)
         need_check = True
+        fresh = True
         if hi <= 1e-9 * h:
             stalls += 1
             if stalls > 50:

@@ -18,7 +18,8 @@ from ._jit import jit
 from .model import I_B, I_C, I_g, I_J, I_KT, I_m, I_R, I_r
 
 __all__ = [
-    'motor_acceleration', 'motor_drive', 'motor_torque', 'steady_state_speed',
+    'motor_acceleration', 'motor_acceleration_on', 'motor_drive', 'motor_sense', 'motor_torque',
+    'steady_state_speed',
     'time_constant', 'voltage_for_speed',
 ]
 
@@ -30,20 +31,29 @@ def motor_drive(P, theta, V):
 
 
 @jit
+def motor_sense(P, theta, omega, V):
+    """Sense (+1/-1) of the Coulomb torque's branch: the rotation's, or the drive's at rest."""
+    if omega > 0.0:
+        return 1.0
+    if omega < 0.0:
+        return -1.0
+    return 1.0 if motor_drive(P, theta, V) > 0.0 else -1.0
+
+
+@jit
+def motor_acceleration_on(P, theta, omega, V, sense):
+    """Eq. 11 with the Coulomb torque on a fixed branch ``sense`` (within an integration step)."""
+    kT = P[I_KT]
+    return (motor_drive(P, theta, V) - kT * kT / P[I_R] * omega - sense * P[I_C]
+            - P[I_B] * omega) / P[I_J]
+
+
+@jit
 def motor_acceleration(P, theta, omega, V, stuck):
     """Angular acceleration theta'' of one motor from Eq. 11 [rad/s^2] (0 if stuck)."""
     if stuck:
         return 0.0
-    kT = P[I_KT]
-    R = P[I_R]
-    drive = motor_drive(P, theta, V)
-    if omega > 0.0:
-        fric = P[I_C] + P[I_B] * omega
-    elif omega < 0.0:
-        fric = -P[I_C] + P[I_B] * omega
-    else:  # starting from rest: Coulomb friction opposes the drive
-        fric = P[I_C] if drive > 0.0 else -P[I_C]
-    return (drive - kT * kT / R * omega - fric) / P[I_J]
+    return motor_acceleration_on(P, theta, omega, V, motor_sense(P, theta, omega, V))
 
 
 @jit
