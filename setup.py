@@ -14,10 +14,10 @@ console_scripts = [
     # --- ROS 2 node entry points: uncomment each one once its module exists. ---
     # Node name = executable name (`ros2 run vibrobot_ros simulator`); the
     # 'vibrobot-*' aliases are the same nodes for a plain pip install.
-    # 'simulator = vibrobot_ros.nodes.simulator:main',
+    'simulator = vibrobot_ros.nodes.simulator:main',
     # 'driver = vibrobot_ros.nodes.driver:main',
     # 'planner = vibrobot_ros.nodes.planner:main',
-    # 'vibrobot-simulator = vibrobot_ros.nodes.simulator:main',
+    'vibrobot-simulator = vibrobot_ros.nodes.simulator:main',
     # 'vibrobot-driver = vibrobot_ros.nodes.driver:main',
     # 'vibrobot-planner = vibrobot_ros.nodes.planner:main',
 ]

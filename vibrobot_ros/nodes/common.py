@@ -1,0 +1,169 @@
+"""
+Utilities shared by the vibrobot_ros nodes (rclpy adapters over the core).
+
+- :func:`declare_platform_parameters` declares every key of
+  ``config/platform.yaml`` (:data:`vibrobot_ros.params.PARAMETER_SCHEMA`) on a
+  node, with a :class:`ParameterDescriptor` giving the unit and range, and
+  returns the validated :class:`vibrobot_ros.params.Params`.
+- :func:`params_from_node` reads them back; :func:`check_platform_update`
+  validates a proposed parameter change (for an on-set callback).
+- :func:`validate_motor_command` checks a received ``MotorCommand``.  Kilted's
+  generated messages do not check field types by default, so a ``float64[3]``
+  may arrive with the wrong length or non-numbers from a careless publisher.
+"""
+
+import math
+
+from builtin_interfaces.msg import Time
+import numpy as np
+from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, ParameterType
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+from ..params import load_params, PARAMETER_SCHEMA, params_from_mapping
+
+__all__ = [
+    'DEFAULT_QOS', 'MOTOR_NAMES', 'RANGE_HIGH_FINITE', 'check_platform_update',
+    'declare_platform_parameters', 'double_descriptor', 'params_from_node',
+    'stamp_from_seconds', 'validate_motor_command',
+]
+
+#: Joint / motor names in the order of MotorCommand.value (D, E, F).
+MOTOR_NAMES = ('motor_d', 'motor_e', 'motor_f')
+
+#: Upper end of a descriptor range where the schema has no upper bound.
+RANGE_HIGH_FINITE = 1e9
+
+#: QoS of every publisher and subscription: reliable, keep last 10, volatile.
+DEFAULT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
+                         reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.VOLATILE)
+
+# MotorCommand.mode values (vibrobot_interfaces/msg/MotorCommand.msg).
+_MODE_NAMES = {0: 'VOLTAGE', 1: 'OMEGA'}
+
+
+def double_descriptor(description, low=None, high=None, read_only=False):
+    """
+    Return a ParameterDescriptor for a double parameter, with a range if given.
+
+    ``low``/``high`` may be None or infinite; an infinite ``high`` becomes
+    :data:`RANGE_HIGH_FINITE` (a descriptor range must be finite).  Open ends
+    (e.g. ``> 0``) cannot be expressed in a descriptor; the node's on-set
+    callback enforces them.
+    """
+    desc = ParameterDescriptor(description=description, type=ParameterType.PARAMETER_DOUBLE,
+                               read_only=read_only)
+    if low is not None or high is not None:
+        lo = -RANGE_HIGH_FINITE if low is None or math.isinf(low) else float(low)
+        hi = RANGE_HIGH_FINITE if high is None or math.isinf(high) else float(high)
+        desc.floating_point_range = [FloatingPointRange(from_value=lo, to_value=hi, step=0.0)]
+    return desc
+
+
+def _platform_descriptor(key):
+    spec = PARAMETER_SCHEMA[key]
+    left = '[' if spec.low_inclusive else '('
+    text = (f'{spec.description} [{spec.unit}]; {spec.section} parameter, allowed '
+            f'{left}{spec.low:g}, {"inf)" if math.isinf(spec.high) else f"{spec.high:g}]"}')
+    return double_descriptor(text, spec.low, spec.high, read_only=False)
+
+
+def declare_platform_parameters(node, defaults=None):
+    """
+    Declare every platform/motor parameter on ``node`` and return the :class:`Params`.
+
+    Each key of :data:`PARAMETER_SCHEMA` becomes a double parameter with a
+    descriptor naming its unit and allowed range (``floating_point_range``
+    ``[low, high]``, or ``[low, 1e9]`` where the schema has no upper bound),
+    ``read_only=False``.  Defaults come from ``defaults`` (a Params) or the
+    shipped ``config/platform.yaml``; ``--params-file`` and
+    ``parameter_overrides`` replace them.  Raises ValueError (naming the key
+    and its range) if the resulting values are invalid, e.g. ``a = 0.5``
+    given at start-up or a value with an open bound at that bound.
+    """
+    if defaults is None:
+        defaults = load_params()
+    values = defaults.as_dict()
+    for key in PARAMETER_SCHEMA:
+        node.declare_parameter(key, float(values[key]), _platform_descriptor(key))
+    return params_from_node(node)
+
+
+def params_from_node(node):
+    """
+    Read the platform parameters declared by :func:`declare_platform_parameters`.
+
+    Returns a validated :class:`Params`; raises ValueError naming the key and
+    its allowed range if a value is invalid.
+    """
+    values = {key: node.get_parameter(key).value for key in PARAMETER_SCHEMA}
+    return params_from_mapping(values, source=f'node {node.get_name()!r} parameters')
+
+
+def check_platform_update(current, parameters):
+    """
+    Validate a proposed change of platform parameters (for an on-set callback).
+
+    ``current``: the :class:`Params` in use; ``parameters``: the
+    ``rclpy.parameter.Parameter`` list the callback receives (keys not in
+    :data:`PARAMETER_SCHEMA` are ignored).  Returns ``(ok, reason, params)``:
+    ``params`` is the new validated :class:`Params` (``current`` if no platform
+    key changes) or None when ``ok`` is False; ``reason`` names the key and the
+    allowed range.
+    """
+    changes = {p.name: p.value for p in parameters if p.name in PARAMETER_SCHEMA}
+    if not changes:
+        return True, '', current
+    values = current.as_dict()
+    values.update(changes)
+    try:
+        return True, '', params_from_mapping(values, source='parameter update')
+    except ValueError as exc:
+        return False, str(exc), None
+
+
+def validate_motor_command(msg, expected_mode=None):
+    """
+    Check a ``vibrobot_interfaces/msg/MotorCommand``; return ``(ok, reason, values)``.
+
+    Checks that ``mode`` is VOLTAGE (0) or OMEGA (1) (and equals
+    ``expected_mode`` if given) and that ``value`` holds exactly 3 finite
+    numbers (bool is not a number here).  On success ``values`` is a float
+    numpy array of shape (3,) (motors D, E, F) and ``reason`` is ''; on
+    failure ``values`` is None and ``reason`` names the field, e.g.
+    ``"field 'value' must have 3 entries (D, E, F), got 2"``.
+    """
+    mode = getattr(msg, 'mode', None)
+    if isinstance(mode, bool) or not isinstance(mode, (int, np.integer)):
+        return False, f"field 'mode' must be an integer, got {mode!r}", None
+    mode = int(mode)
+    if mode not in _MODE_NAMES:
+        return False, (f"field 'mode' = {mode} is not VOLTAGE (0) or OMEGA (1)"), None
+    if expected_mode is not None and mode != int(expected_mode):
+        return False, (f"field 'mode' = {_MODE_NAMES[mode]} ({mode}) does not match the "
+                       f'expected {_MODE_NAMES.get(int(expected_mode), expected_mode)} '
+                       f'({int(expected_mode)})'), None
+    raw = getattr(msg, 'value', None)
+    try:
+        items = list(raw)
+    except TypeError:
+        return False, f"field 'value' must be a sequence of 3 numbers, got {raw!r}", None
+    if len(items) != 3:
+        return False, f"field 'value' must have 3 entries (D, E, F), got {len(items)}", None
+    for i, item in enumerate(items):
+        if isinstance(item, (bool, np.bool_)) or not isinstance(
+                item, (int, float, np.integer, np.floating)):
+            return False, (f"field 'value[{i}]' must be a number, got {item!r} "
+                           f'({type(item).__name__})'), None
+    values = np.array(items, dtype=float)
+    bad = np.flatnonzero(~np.isfinite(values))
+    if bad.size:
+        i = int(bad[0])
+        return False, f"field 'value[{i}]' must be finite, got {float(values[i])!r}", None
+    return True, '', values
+
+
+def stamp_from_seconds(seconds):
+    """Return a ``builtin_interfaces/Time`` for ``seconds`` >= 0 (nanosecond resolution)."""
+    ns = int(round(seconds * 1e9))
+    return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
