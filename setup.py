@@ -15,10 +15,10 @@ console_scripts = [
     # Node name = executable name (`ros2 run vibrobot_ros simulator`); the
     # 'vibrobot-*' aliases are the same nodes for a plain pip install.
     'simulator = vibrobot_ros.nodes.simulator:main',
-    # 'driver = vibrobot_ros.nodes.driver:main',
+    'driver = vibrobot_ros.nodes.driver:main',
     # 'planner = vibrobot_ros.nodes.planner:main',
     'vibrobot-simulator = vibrobot_ros.nodes.simulator:main',
-    # 'vibrobot-driver = vibrobot_ros.nodes.driver:main',
+    'vibrobot-driver = vibrobot_ros.nodes.driver:main',
     # 'vibrobot-planner = vibrobot_ros.nodes.planner:main',
 ]
 
