@@ -137,7 +137,7 @@ def _stop(proc):
 
 @pytest.fixture(scope='module')
 def graph(ros_env, tmp_path_factory):
-    """Simulator and driver as processes; yield (simulator, driver, client)."""
+    """Start the simulator and the driver as processes; yield (simulator, driver, client)."""
     logs = tmp_path_factory.mktemp('sim_driver')
     sim, sim_log = _start('vibrobot-simulator', ['-p', 'real_time_factor:=1.0',
                                                  '--params-file', CONFIG], ros_env(), logs)
