@@ -262,20 +262,24 @@ def _slide_rhs(P, u, c, W, du, Jm, want_jac, fr, ref):
 
 
 @jit
-def _pivot_rhs(P, j, wz, c, W, fr):
+def _pivot_rhs(P, j, wz, c, W, fr, sense):
     """
     Rotation about leg j: returns (wz', acx, acy, applied power, friction power).
 
     (Iz + Mh |r_j|^2) wz' = moment of the load about leg j minus the Coulomb
     moments of the two sliding legs; (acx, acy) is the CM acceleration in
     base_link; fr receives the friction of the sliding legs and the force the
-    pivot leg must supply.
+    pivot leg must supply.  ``sense`` fixes the friction's branch (+-1; 0: the
+    sign of wz), as within an integration step.
     """
     Mh = P[I_MH]
     Iz = P[I_IROT]
     xj = P[I_LEG + 2 * j]
     yj = P[I_LEG + 2 * j + 1]
-    sg = 1.0 if wz > 0.0 else -1.0
+    if sense != 0.0:
+        sg = sense       # the branch of the step start (see _step_pivot)
+    else:
+        sg = 1.0 if wz > 0.0 else -1.0
     Mp = W[2] - (xj * W[1] - yj * W[0])
     fsx = 0.0
     fsy = 0.0
@@ -293,7 +297,7 @@ def _pivot_rhs(P, j, wz, c, W, fr):
         fsx += fx
         fsy += fy
         Mp -= c[k] * sg * d
-        pf -= c[k] * abs(wz) * d
+        pf -= c[k] * sg * wz * d
     wdot = Mp / (Iz + Mh * (xj * xj + yj * yj))
     acx = wdot * yj + wz * wz * xj
     acy = -wdot * xj + wz * wz * yj
@@ -341,7 +345,7 @@ def _deriv(P, mode, y, ist, inp, dy, s, fz, n, N, c, W, al, fr):
         dy[VY] = sp * abx + cp * aby
         dy[WZ] = du[2]
     else:
-        wdot, acx, acy, pa, pf = _pivot_rhs(P, mode - PIVOT_A, y[WZ], c, W, fr)
+        wdot, acx, acy, pa, pf = _pivot_rhs(P, mode - PIVOT_A, y[WZ], c, W, fr, 0.0)
         dy[VX] = cp * acx - sp * acy
         dy[VY] = sp * acx + cp * acy
         dy[WZ] = wdot
@@ -669,17 +673,21 @@ def _step_pivot(P, mode, y0, h, ist, inp, aux, y1, wk):
     _motor_at(P, y0, ist, inp, 0.0, th, om, al)
     _platform_loads(P, th, om, al, s, fz, n, N, c, W)
     w0 = y0[WZ]
-    d1, _ax, _ay, pa1, pf1 = _pivot_rhs(P, j, w0, c, W, fr)
+    # the friction keeps the branch of the step start, so that a reversal inside
+    # the step is a smooth zero of wz for the reversal guard (an RK4 stage that
+    # flipped the sign could make the step bounce back over the stop unseen)
+    sense = 1.0 if w0 > 0.0 else -1.0
+    d1, _ax, _ay, pa1, pf1 = _pivot_rhs(P, j, w0, c, W, fr, sense)
     _motor_at(P, y0, ist, inp, 0.5 * h, th, om, al)
     _platform_loads(P, th, om, al, s, fz, n, N, c, W)
     w2 = w0 + 0.5 * h * d1
-    d2, _ax, _ay, pa2, pf2 = _pivot_rhs(P, j, w2, c, W, fr)
+    d2, _ax, _ay, pa2, pf2 = _pivot_rhs(P, j, w2, c, W, fr, sense)
     w3 = w0 + 0.5 * h * d2
-    d3, _ax, _ay, pa3, pf3 = _pivot_rhs(P, j, w3, c, W, fr)
+    d3, _ax, _ay, pa3, pf3 = _pivot_rhs(P, j, w3, c, W, fr, sense)
     _motor_at(P, y0, ist, inp, h, th, om, al)
     _platform_loads(P, th, om, al, s, fz, n, N, c, W)
     w4 = w0 + h * d3
-    d4, _ax, _ay, pa4, pf4 = _pivot_rhs(P, j, w4, c, W, fr)
+    d4, _ax, _ay, pa4, pf4 = _pivot_rhs(P, j, w4, c, W, fr, sense)
     y1[PSI] = y0[PSI] + h / 6.0 * (w0 + 2.0 * w2 + 2.0 * w3 + w4)
     y1[WZ] = w0 + h / 6.0 * (d1 + 2.0 * d2 + 2.0 * d3 + d4)
     y1[EAPP] = y0[EAPP] + h / 6.0 * (pa1 + 2.0 * pa2 + 2.0 * pa3 + pa4)
@@ -741,7 +749,7 @@ def _guards(P, mode, y, ist, inp, aux, ref, g, dy, s, fz, n, N, c, W, al, fr, u_
                 g[G_LEG + j] = lvx * ref[2 * j] + lvy * ref[2 * j + 1]
         else:
             j = mode - PIVOT_A
-            _pivot_rhs(P, j, y[WZ], c, W, fr)
+            _pivot_rhs(P, j, y[WZ], c, W, fr, 0.0)
             g[G_REV] = y[WZ] * ref[6]
             fj = math.sqrt(fr[2 * j] ** 2 + fr[2 * j + 1] ** 2)
             g[G_STICK] = (c[j] - fj) / (c[j] + fj + 1e-300)
