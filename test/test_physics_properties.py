@@ -19,6 +19,7 @@ from vibrobot_ros.physics.actuation import motor_loads, planar_wrench
 from vibrobot_ros.physics.contact import normal_forces
 from vibrobot_ros.physics.friction import GAUGE_WORK, stick_gauge
 from vibrobot_ros.physics.model import build_parameter_vector
+from vibrobot_ros.physics.motor import voltage_for_speed
 from vibrobot_ros.physics.simulation import PlatformSimulator
 
 DEFAULTS = load_params()
@@ -197,3 +198,48 @@ def test_pairs_and_rotation_stay_below_the_limit_at_the_bound():
                                       samples=48))
     assert worst < 0.95
     assert _max_gauge(params, np.full(3, w), np.zeros(3)) < 0.95
+
+
+# --- general inputs: unequal speeds, any senses and phases, ideal or voltage input --------
+
+@st.composite
+def general_inputs(draw):
+    """Any motor pattern below tipping and hopping: the asymmetric motions with pivots."""
+    params = draw(platforms)
+    p = params.platform
+    top = 0.97 * min(an.omega_tip(p), an.omega_hop(p))
+    phase = np.array([draw(angles) for _ in range(3)])
+    if draw(st.booleans()):
+        omega = np.array([draw(signs) * draw(st.floats(0.5, 1.0)) * top for _ in range(3)])
+        omega[draw(st.integers(0, 2))] *= draw(st.sampled_from([0.0, 1.0]))   # 2 or 3 motors
+        return params, ('omega', omega), phase
+    top_v = min(1.4, abs(voltage_for_speed(params.motor, top)))
+    volts = np.array([draw(signs) * draw(st.floats(0.6, 1.0)) * top_v for _ in range(3)])
+    return params, ('voltage', volts), phase
+
+
+@SETTINGS
+@given(general_inputs())
+def test_general_inputs_run_with_dissipative_friction(case):
+    params, (kind, values), phase = case
+    sim = PlatformSimulator(params)
+    sim.reset(phases=phase)
+    if kind == 'omega':
+        sim.set_motor_speeds(values)
+    else:
+        sim.set_voltages(values)
+    prev = 0.0
+    worst = 0.0
+    for _ in range(60):
+        sim.advance(5e-4)              # SimulationError (cascade, stall) fails the test
+        wf = sim.work_friction
+        assert wf <= prev + 1e-18 and wf <= 0.0, (sim.t, wf, prev)
+        prev = wf
+        if sim.tipped:
+            break
+        scale = max(abs(sim.work_applied), abs(wf))
+        if scale > 1e-12:
+            worst = max(worst, abs(sim.kinetic_energy - (sim.work_applied + wf)) / scale)
+    # pivot-rich motion closes less tightly than pure translation/rotation at the
+    # default 24 steps per revolution (the error shrinks with the step)
+    assert worst < 5e-3, worst
