@@ -23,15 +23,12 @@ import os
 import signal
 import subprocess
 import sys
-import time
 
 import numpy as np
 import pytest
-import rclpy
-from rclpy.executors import SingleThreadedExecutor
 
-from nav_msgs.msg import Odometry  # noqa: I100 -- ROS messages after rclpy
-from sensor_msgs.msg import JointState
+from sensor_msgs.msg import JointState  # noqa: I100 -- ROS messages after rclpy
+from system_client import stamp_s, stop_process, SystemClient
 from vibrobot_interfaces.msg import MotorCommand
 
 from vibrobot_ros.analysis import x_total
@@ -46,34 +43,19 @@ CONFIG = os.path.join(ROOT, 'config', 'platform.yaml')
 RPM = 2.0 * math.pi / 60.0
 PARAMS = load_params(CONFIG)
 DISCOVERY_TIMEOUT = 25.0
-COMMAND_PERIOD = 0.05
 
 
-def stamp_s(t):
-    return t.sec + 1e-9 * t.nanosec
-
-
-class Client:
-    """Publishes /motor_command; records /odom and /joint_states."""
+class Client(SystemClient):
+    """Publishes /motor_command; also records /joint_states and the driver's voltages."""
 
     def __init__(self):
-        self.context = rclpy.context.Context()
-        rclpy.init(context=self.context)
-        self.node = rclpy.create_node('sim_driver_test_client', context=self.context)
-        self.executor = SingleThreadedExecutor(context=self.context)
-        self.executor.add_node(self.node)
+        super().__init__('sim_driver_test_client')
         self.pub = self.node.create_publisher(MotorCommand, '/motor_command', DEFAULT_QOS)
-        self.odom, self.joints, self.volts = [], [], []
-        self.node.create_subscription(Odometry, '/odom', self._odom, DEFAULT_QOS)
+        self.joints, self.volts = [], []
+        self.node.create_subscription(JointState, '/joint_states', self._joints, DEFAULT_QOS)
         self.node.create_subscription(MotorCommand, '/motors/voltage_command',
                                       lambda m: self.volts.append(tuple(m.value)), DEFAULT_QOS)
-        self.node.create_subscription(JointState, '/joint_states', self._joints, DEFAULT_QOS)
-        self.command = None     # (mode, values) re-sent every COMMAND_PERIOD
-        self._sent = 0.0
-
-    def _odom(self, msg):
-        self.odom.append((stamp_s(msg.header.stamp), msg.pose.pose.position.x,
-                          msg.pose.pose.position.y))
+        # command: (mode, values), re-sent every COMMAND_PERIOD
 
     def _joints(self, msg):
         self.joints.append((stamp_s(msg.header.stamp), *msg.position, *msg.velocity))
@@ -83,37 +65,14 @@ class Client:
         msg.value = [float(v) for v in values]
         self.pub.publish(msg)
 
-    def spin_until(self, predicate, timeout):
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            if predicate():
-                return True
-            now = time.monotonic()
-            if self.command is not None and now - self._sent >= COMMAND_PERIOD:
-                self.send(*self.command)
-                self._sent = now
-            self.executor.spin_once(timeout_sec=0.005)
-        return predicate()
-
-    def sim_time(self):
-        return self.odom[-1][0] if self.odom else -1.0
-
-    def run_for(self, seconds):
-        start = self.sim_time()
-        assert self.spin_until(lambda: self.sim_time() >= start + seconds,
-                               timeout=3.0 * seconds + 10.0), 'simulation time stalled'
-        return start
+    def send_command(self):
+        self.send(*self.command)
 
     def mean_speeds(self, t0, t1):
         """Revolution-averaged motor speeds from the unwrapped angles between t0 and t1."""
         rows = np.array([r for r in self.joints if t0 <= r[0] <= t1])
         assert len(rows) > 10, 'no joint states in the window'
         return (rows[-1, 1:4] - rows[0, 1:4]) / (rows[-1, 0] - rows[0, 0])
-
-    def close(self):
-        self.executor.shutdown()
-        self.node.destroy_node()
-        rclpy.try_shutdown(context=self.context)
 
 
 def _start(name, args, env, log_dir):
@@ -122,17 +81,6 @@ def _start(name, args, env, log_dir):
     log = open(log_dir / f'{name}.log', 'w')
     return subprocess.Popen([exe, '--ros-args', *args], env=env, stdout=log,
                             stderr=subprocess.STDOUT), log
-
-
-def _stop(proc):
-    if proc.poll() is None:
-        proc.send_signal(signal.SIGINT)
-        try:
-            return proc.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
-    return proc.returncode
 
 
 @pytest.fixture(scope='module')
@@ -151,8 +99,8 @@ def graph(ros_env, tmp_path_factory):
         yield sim, drv, client
     finally:
         client.close()
-        rc_drv = _stop(drv)
-        rc_sim = _stop(sim)
+        rc_drv = stop_process(drv)
+        rc_sim = stop_process(sim)
         sim_log.close()
         drv_log.close()
         assert rc_sim == 0, (logs / 'vibrobot-simulator.log').read_text()[-3000:]

@@ -15,16 +15,13 @@ import os
 import signal
 import subprocess
 import sys
-import time
 
 import numpy as np
 import pytest
-import rclpy
-from rclpy.executors import SingleThreadedExecutor
 
 from diagnostic_msgs.msg import DiagnosticArray  # noqa: I100 -- ROS messages after rclpy
-from nav_msgs.msg import Odometry
 from rosgraph_msgs.msg import Clock
+from system_client import stamp_s, stop_process, SystemClient
 from vibrobot_interfaces.msg import MotorCommand
 
 from vibrobot_ros.analysis import x_total
@@ -38,70 +35,27 @@ CONFIG = os.path.join(ROOT, 'config', 'platform.yaml')
 RPM = 2.0 * math.pi / 60.0
 PARAMS = load_params(CONFIG)
 DISCOVERY_TIMEOUT = 20.0   # s: process start-up (imports, numba cache) plus discovery
-COMMAND_PERIOD = 0.05      # s, wall: re-send the command (the node's watchdog is 0.5 s)
 
 
-def stamp_s(t):
-    return t.sec + 1e-9 * t.nanosec
-
-
-class Client:
-    """Test-side node: publishes OMEGA commands, records /odom, /clock, /diagnostics."""
+class Client(SystemClient):
+    """Publishes OMEGA commands to the simulator; also records /clock and /diagnostics."""
 
     def __init__(self):
-        self.context = rclpy.context.Context()
-        rclpy.init(context=self.context)
-        self.node = rclpy.create_node('system_test_client', context=self.context)
-        self.executor = SingleThreadedExecutor(context=self.context)
-        self.executor.add_node(self.node)
+        super().__init__('system_test_client')
         self.pub = self.node.create_publisher(MotorCommand, '/motors/voltage_command',
                                               DEFAULT_QOS)
-        self.odom, self.clock, self.diagnostics = [], [], []
-        self.node.create_subscription(Odometry, '/odom', self._odom, DEFAULT_QOS)
+        self.clock, self.diagnostics = [], []
         self.node.create_subscription(Clock, '/clock', self._clock, DEFAULT_QOS)
         self.node.create_subscription(DiagnosticArray, '/diagnostics',
                                       self.diagnostics.append, DEFAULT_QOS)
-        self.command = None
-        self._sent = 0.0
-
-    def _odom(self, msg):
-        p = msg.pose.pose.position
-        self.odom.append((stamp_s(msg.header.stamp), p.x, p.y))
 
     def _clock(self, msg):
         self.clock.append(stamp_s(msg.clock))
 
-    def close(self):
-        self.executor.shutdown()
-        self.node.destroy_node()
-        rclpy.try_shutdown(context=self.context)
-
-    def spin_until(self, predicate, timeout):
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            if predicate():
-                return True
-            now = time.monotonic()
-            if self.command is not None and now - self._sent >= COMMAND_PERIOD:
-                msg = MotorCommand(mode=MotorCommand.OMEGA)
-                msg.value = list(self.command)
-                self.pub.publish(msg)
-                self._sent = now
-            self.executor.spin_once(timeout_sec=0.005)
-        return predicate()
-
-    def sim_time(self):
-        return self.odom[-1][0] if self.odom else -1.0
-
-    def run_for(self, seconds):
-        """Spin until /odom shows ``seconds`` more of simulation time; return the start."""
-        start = self.sim_time()
-        assert self.spin_until(lambda: self.sim_time() >= start + seconds,
-                               timeout=3.0 * seconds + 5.0), 'simulation time stalled'
-        return start
-
-    def window(self, t0, t1):
-        return np.array([row for row in self.odom if t0 <= row[0] <= t1])
+    def send_command(self):
+        msg = MotorCommand(mode=MotorCommand.OMEGA)
+        msg.value = list(self.command)
+        self.pub.publish(msg)
 
 
 @pytest.fixture(scope='module')
@@ -125,13 +79,7 @@ def simulator(ros_env, tmp_path_factory):
         yield proc, client, log_path
     finally:
         client.close()
-        if proc.poll() is None:
-            proc.send_signal(signal.SIGINT)
-            try:
-                proc.wait(timeout=5.0)
-            except subprocess.TimeoutExpired:
-                proc.kill()
-                proc.wait()
+        stop_process(proc, timeout=5.0)
 
 
 def test_clock_follows_simulation_time(simulator):
