@@ -414,6 +414,14 @@ RADAU_STRIDE = 2.0
 
 
 @jit
+def _store_motors(y1, th, om):
+    """Copy motor angles and speeds into the state vector."""
+    for i in range(3):
+        y1[TH + i] = th[i]
+        y1[OM + i] = om[i]
+
+
+@jit
 def _friction_stiffness(P, u, c):
     """Largest decay rate of sliding-direction perturbations, c_j (1/Mh + r_j^2/I) / |v_j|."""
     Mh = P[I_MH]
@@ -520,9 +528,7 @@ def _step_slide_rk4(P, y0, h, ist, inp, y1, wk, ref, rw, u0, cs0, ws0):
     y1[VX] = c_ * ub0 - s_ * ub1
     y1[VY] = s_ * ub0 + c_ * ub1
     y1[WZ] = ub2
-    for i in range(3):
-        y1[TH + i] = th[i]
-        y1[OM + i] = om[i]
+    _store_motors(y1, th, om)
     return True
 
 
@@ -648,10 +654,7 @@ def _step_slide(P, y0, h, ist, inp, aux, y1, wk, ref, rw, implicit):
     y1[WZ] = U[2, 2]
     y1[EAPP] = y0[EAPP] + h * ea
     y1[EFRIC] = y0[EFRIC] + h * ef
-    _motor_at(P, y0, ist, inp, h, th, om, al)
-    for i in range(3):
-        y1[TH + i] = th[i]
-        y1[OM + i] = om[i]
+    _store_motors(y1, th, om)   # the last stage (c = 1) left the motor state at h there
     return True
 
 
@@ -692,9 +695,7 @@ def _step_pivot(P, mode, y0, h, ist, inp, aux, y1, wk):
     y1[WZ] = w0 + h / 6.0 * (d1 + 2.0 * d2 + 2.0 * d3 + d4)
     y1[EAPP] = y0[EAPP] + h / 6.0 * (pa1 + 2.0 * pa2 + 2.0 * pa3 + pa4)
     y1[EFRIC] = y0[EFRIC] + h / 6.0 * (pf1 + 2.0 * pf2 + 2.0 * pf3 + pf4)
-    for i in range(3):
-        y1[TH + i] = th[i]
-        y1[OM + i] = om[i]
+    _store_motors(y1, th, om)
     _project_pivot(P, mode, y1, aux)
     return True
 
@@ -712,9 +713,7 @@ def _step(P, mode, y0, h, ist, inp, aux, y1, wk, ref, rw):
     for a in range(NY):
         y1[a] = y0[a]
     _motor_at(P, y0, ist, inp, h, th, om, al)
-    for i in range(3):
-        y1[TH + i] = th[i]
-        y1[OM + i] = om[i]
+    _store_motors(y1, th, om)
     return True
 
 
