@@ -10,7 +10,25 @@ import pytest
 # on this machine only.  Forced, not defaulted: a developer's shell may say otherwise.
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
 
-DOMAIN_IDS = range(1, 101)  # valid for Fast DDS on localhost; 0 is the shared default
+
+def _domain_ids():
+    """
+    Return the domain ids the modules draw from: 1-100, or VIBROBOT_TEST_DOMAINS=START-STOP.
+
+    Fast DDS accepts ids 0-232 with its default ports; 0 is the shared default and is
+    never used.  Separate ranges let several test runs share one machine.
+    """
+    spec = os.environ.get('VIBROBOT_TEST_DOMAINS', '1-100')
+    try:
+        start, stop = (int(part) for part in spec.split('-'))
+    except ValueError:
+        raise RuntimeError(f"VIBROBOT_TEST_DOMAINS={spec!r}: expected 'START-STOP'") from None
+    if not 1 <= start <= stop <= 232:
+        raise RuntimeError(f'VIBROBOT_TEST_DOMAINS={spec!r}: ids must lie in 1-232')
+    return range(start, stop + 1)
+
+
+DOMAIN_IDS = _domain_ids()
 _assigned = {}  # test module name -> ROS_DOMAIN_ID
 
 
