@@ -39,15 +39,19 @@ def revolution_speeds(times, angles):
 
 
 def closed_loop(params, target, duration, plant_params=None, config=None,
-                resend=True, command=None):
+                resend=True, command=None, phases=(0.0, 0.0, 0.0), feedback_delay=0):
     """
     Run MotorController against PlatformSimulator (the plant, voltage input).
 
-    Every DT: update() with the plant's angles and speeds, set_voltages, advance DT
-    (sampled SUB times for the evaluation).  Returns a dict of arrays.
+    Every DT: update() with the plant's angles and speeds (``feedback_delay``
+    control periods old), set_voltages, advance DT (sampled SUB times for the
+    evaluation).  ``phases``: the motors' angles at rest at the start.
+    Returns a dict of arrays.
     """
     sim = PlatformSimulator(plant_params or params)
+    sim.reset(phases=phases)
     ctrl = MotorController(params, config)
+    measured = []
     sim.set_voltages((0.0, 0.0, 0.0))
     command = command or ctrl.command_omega
     report = command(target, t=0.0)
@@ -56,7 +60,9 @@ def closed_loop(params, target, duration, plant_params=None, config=None,
         t = k * DT
         if resend and k:
             command(target, t=t)
-        v = ctrl.update(t, sim.motor_angles, sim.motor_speeds)
+        measured.append((t, sim.motor_angles, sim.motor_speeds))
+        t_m, th_m, om_m = measured[max(0, len(measured) - 1 - feedback_delay)]
+        v = ctrl.update(t, th_m, om_m, measured_t=t_m)
         out.append(v)
         tick_t.append(t)
         sim.set_voltages(v)
@@ -119,7 +125,10 @@ def test_voltage_never_exceeds_limit_and_ramp_is_respected(translation_run, para
     V = translation_run['V']
     cfg = translation_run['ctrl'].config
     assert np.max(np.abs(V)) <= cfg.voltage_limit + 1e-12
-    assert np.max(np.abs(V)) == pytest.approx(cfg.voltage_limit)  # start-up saturates
+    # Start-up saturates at the steady-state voltage of the translation speed limit.
+    cap = voltage_for_speed(params.motor, translation_run['ctrl'].speed_limit('translation'))
+    assert cap < cfg.voltage_limit
+    assert np.max(np.abs(V)) == pytest.approx(cap)
     steps = np.abs(np.diff(V, axis=0))
     assert np.max(steps) <= cfg.ramp_rate * DT + 1e-12
     # steady output: the feed-forward voltage of the target (exact plant model)
@@ -437,3 +446,66 @@ def test_revolution_average_history_rules():
         avg.add(2.0)
     with pytest.raises(ValueError, match='window'):
         RevolutionAverager(window=0.0)
+
+
+# -- speed limit under stale feedback, phase lock -----------------------------------------
+
+def test_stale_feedback_cannot_overshoot_past_the_speed_limit(params):
+    # Feedback 10 ms late (a loaded machine): the PI alone would overshoot; the voltage
+    # cap at the steady state of the speed limit (Eq. 11) keeps the platform below
+    # omega_tip, which it does not reach.
+    ctrl = MotorController(params)
+    w_lim = ctrl.speed_limit('translation')
+    run = closed_loop(params, (-w_lim, 0.0, w_lim), duration=0.5, feedback_delay=5)
+    _, speed = revolution_speeds(run['t'], run['theta'][:, 2])
+    assert np.max(speed) <= w_lim * 1.001
+    assert np.max(np.abs(run['omega'][:, 2])) < omega_tip(params.platform)
+    assert not run['sim'].tipped
+    assert speed[-1] == pytest.approx(w_lim, rel=0.01)
+
+
+def _phase_spread(theta, signs):
+    phase = np.asarray(signs)[None, :] * theta
+    rel = phase - phase[:, [0]]
+    return np.abs(np.remainder(rel + math.pi, 2 * math.pi) - math.pi)
+
+
+@pytest.mark.parametrize('signs', [(-1.0, 0.0, 1.0), (1.0, 1.0, 1.0)])
+def test_synchronous_start_puts_the_masses_in_step_before_the_platform_moves(params, signs):
+    # Motors that stopped land at any angle; the paper's patterns need s_i theta_i equal.
+    phases = (1.3, -0.4, -2.1)
+    w = 0.97 * (omega_tip(params.platform) if signs[1] == 0.0 else omega_hop(params.platform))
+    target = np.array(signs) * w
+    run = closed_loop(params, target, duration=0.8, phases=phases)
+    ctrl, sim = run['ctrl'], run['sim']
+    running = [i for i in range(3) if signs[i] != 0.0]
+    spread = _phase_spread(run['theta'][:, running], np.array(signs)[running])
+    fast = np.max(np.abs(run['omega'][:, running]), axis=1)
+    # The group stays below the sync speed (under omega_sl: no leg slides, Eq. 15) until
+    # the phases are within the tolerance, then runs up and stays locked.
+    first_fast = np.flatnonzero(fast > 1.05 * ctrl.omega_sync)[0]
+    assert np.max(spread[first_fast]) <= 2 * ctrl.config.sync_tolerance
+    assert np.max(spread[-1]) < 0.01   # rad; Fig. 16 shows what 5 deg (0.087 rad) does
+    assert not ctrl.synchronising
+    # Without the lock the same start runs out of step and the platform drifts sideways
+    # (translation) or translates (rotation), as Fig. 16 shows for a 5 deg offset.
+    off = closed_loop(params, target, duration=0.8, phases=phases,
+                      config=ControllerConfig(phase_time_constant=0.0))
+    assert np.max(_phase_spread(off['theta'][-1:, running], np.array(signs)[running])) > 0.3
+    locked_xy = np.hypot(*sim.pose[:2]) if signs[1] != 0.0 else abs(sim.pose[1])
+    free_xy = np.hypot(*off['sim'].pose[:2]) if signs[1] != 0.0 else abs(off['sim'].pose[1])
+    assert locked_xy < 0.1 * free_xy
+
+
+def test_phase_errors_follow_the_pattern_convention(params):
+    ctrl = MotorController(params)
+    ctrl.command_omega((-1000.0, 0.0, 1000.0), t=0.0)
+    ctrl.update(0.0, (0.5, 0.0, -0.5), (0.0, 0.0, 0.0))
+    np.testing.assert_allclose(ctrl.phase_errors(), 0.0, atol=1e-12)  # theta_D = -theta_F
+    ctrl.update(0.001, (0.5, 0.0, -0.3), (0.0, 0.0, 0.0))
+    err = ctrl.phase_errors()
+    assert err[0] == pytest.approx(0.1) and err[2] == pytest.approx(-0.1) and err[1] == 0.0
+    ctrl.command_omega((1000.0, 900.0, 1000.0), t=0.001)  # only D and F share a speed
+    ctrl.update(0.002, (0.3, 2.0, 0.5), (0.0, 0.0, 0.0))
+    err = ctrl.phase_errors()
+    assert err[1] == 0.0 and err[0] == pytest.approx(0.1) and err[2] == pytest.approx(-0.1)

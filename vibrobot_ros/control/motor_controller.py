@@ -13,6 +13,11 @@ Motor controller of the platform: voltage or speed commands to armature voltages
   omega_avg = 2 pi / (t_now - t(theta_now - 2 pi)), from the sampled angles
   (cubic Hermite interpolation between samples, using the sampled speeds), so
   the integral action drives the average, not the ripple, to the target.
+* **Phase lock** (OMEGA): motors commanded to the same |omega| are held in
+  step, s_i theta_i equal for senses s_i (:meth:`MotorController.phase_errors`):
+  the phasing the paper's patterns assume.  A motor ahead of the group's most
+  lagging one is slowed by its lead / ``phase_time_constant`` (at most
+  ``phase_authority`` of its speed), so no motor exceeds its command.
 
 Gains (pole placement): the linearised motor is K / (tau_m s + 1) with
 K = (k_T/R) / (k_T^2/R + b) and tau_m = ``physics.motor.time_constant``
@@ -37,7 +42,10 @@ Limits, applied in this order:
    ``voltage_limit`` and to the steady-state voltage of that speed limit
    (Eq. 11), so a voltage command cannot drive the platform into tipping or
    hopping either.  Every clamp is returned in a :class:`CommandReport`.
-2. Output: ``|V| <= voltage_limit`` and ``|dV/dt| <= ramp_rate`` (both ways).
+2. Output: ``|V| <= voltage_limit`` and ``|dV/dt| <= ramp_rate`` (both ways);
+   in OMEGA mode also ``|V| <=`` the steady-state voltage of the pattern's
+   speed limit (Eq. 11), so a transient overshoot of the speed loop cannot
+   pass omega_tip / omega_hop either.
 3. Watchdog: no command for more than ``command_timeout`` seconds sets all
    outputs to 0 V at once (not ramped) until the next command.
 
@@ -51,7 +59,7 @@ import math
 
 import numpy as np
 
-from ..analysis.critical_speeds import omega_hop, omega_tip, RPM
+from ..analysis.critical_speeds import omega_hop, omega_sl, omega_tip, RPM
 from ..physics.motor import steady_state_speed, time_constant, voltage_for_speed
 
 __all__ = [
@@ -65,6 +73,10 @@ MOTORS = ('D', 'E', 'F')
 #: Motion patterns of a command (see :func:`classify_pattern`).
 PATTERNS = ('stopped', 'translation', 'rotation', 'other')
 TWO_PI = 2.0 * math.pi
+#: Synchronous start: the sync speed as a fraction of the smaller omega_sl.
+SYNC_FRACTION = 0.9
+#: Largest slow-down of the leading motors while a group synchronises (fraction of speed).
+SYNC_AUTHORITY = 0.5
 
 
 def _vector3(name, values):
@@ -124,6 +136,12 @@ class ControllerConfig:
     command_timeout: watchdog; outputs drop to 0 V this long after the last
         command [s].
     tracking_time_constant: closed-loop time constant of the speed loop [s].
+    phase_time_constant: time constant of the phase lock [s]; 0 turns it off.
+    phase_authority: largest speed change of the phase lock, as a fraction of
+        the commanded speed [-].
+    sync_tolerance: synchronous start: a group whose phases are further apart
+        than this [rad] runs at most at the sync speed (below omega_sl, where
+        the platform cannot move) until they are within it; 0 = off.
     """
 
     voltage_limit: float = 1.5
@@ -131,6 +149,9 @@ class ControllerConfig:
     ramp_rate: float = 20.0
     command_timeout: float = 0.5
     tracking_time_constant: float = 0.02
+    phase_time_constant: float = 0.05
+    phase_authority: float = 0.05
+    sync_tolerance: float = 0.02
 
     # name -> (low, high, low inclusive, unit)
     RANGES = {
@@ -139,6 +160,9 @@ class ControllerConfig:
         'ramp_rate': (0.0, math.inf, False, 'V/s'),
         'command_timeout': (0.0, math.inf, False, 's'),
         'tracking_time_constant': (0.0, math.inf, False, 's'),
+        'phase_time_constant': (0.0, math.inf, True, 's'),
+        'phase_authority': (0.0, 0.5, True, '-'),
+        'sync_tolerance': (0.0, math.pi, True, 'rad'),
     }
 
     def __post_init__(self):
@@ -236,6 +260,17 @@ class RevolutionAverager:
     def latest_time(self):
         """Time of the newest sample, or None."""
         return self._t[-1] if self._t else None
+
+    @property
+    def latest_angles(self):
+        """
+        Newest measured angles [rad] (unwrapped, equal to the samples mod 2 pi), or None.
+
+        None before any sample and when the samples carry no angles.
+        """
+        if not self._t or not self._has_theta:
+            return None
+        return np.asarray(self._th[-1], dtype=float).copy()
 
     def add(self, t, theta=None, omega=None):
         """
@@ -367,6 +402,10 @@ class MotorController:
         self._params = params
         self._omega_tip = float(omega_tip(params.platform))
         self._omega_hop = float(omega_hop(params.platform))
+        # Sync speed of the synchronous start: 90 % of the smaller omega_sl (Eq. 15), where
+        # no leg can slide, so phases can be set without moving the platform.
+        self._omega_sync = SYNC_FRACTION * min(float(omega_sl(params.platform, 'translation')),
+                                               float(omega_sl(params.platform, 'rotation')))
         motor = params.motor
         self._tau_m = time_constant(motor)
         self._gain = (motor.k_T / motor.R) / (motor.k_T ** 2 / motor.R + motor.b)  # rad/s/V
@@ -452,6 +491,7 @@ class MotorController:
         self._tripped = False
         self._had_command = False
         self._feedback = False
+        self._synced = None   # signature of the group that is in step, or None
         self._averager.reset()
 
     @property
@@ -635,7 +675,14 @@ class MotorController:
             error = np.zeros(3)
         else:
             desired, error = self._speed_loop()
-        limited = np.clip(desired, -cfg.voltage_limit, cfg.voltage_limit)
+        cap = cfg.voltage_limit
+        if self._mode == 'omega':
+            # Never more than the steady-state voltage of the pattern's speed limit: a
+            # first-order motor driven below it approaches the limit from below, so no
+            # PI overshoot (stale feedback, the revolution average's lag) can carry it
+            # past omega_tip / omega_hop.
+            cap = min(cap, voltage_for_speed(self._params.motor, self._report.speed_limit))
+        limited = np.clip(desired, -cap, cap)
         step = cfg.ramp_rate * dt
         out = self._output + np.clip(limited - self._output, -step, step)
         if self._mode == 'omega' and dt > 0.0:
@@ -647,18 +694,126 @@ class MotorController:
         self._output = out
         return out.copy()
 
+    def phase_errors(self):
+        """
+        Phase errors [rad] of the motors the phase lock holds together (0 elsewhere).
+
+        Motors commanded to the same nonzero |omega| form the synchronous group
+        of a pattern (a translation pair, the three of a rotation).  The
+        paper's patterns have their eccentric masses in step: with senses s_i,
+        the phases s_i theta_i are equal (theta_D = -theta_F for the D/F
+        translation, theta_D = theta_E = theta_F for a rotation), so that the
+        lateral forces cancel (Eq. 6, Fig. 16: a 5 deg offset already moves the
+        platform sideways and turns it).  Motors that stop land at any angle
+        (their Coulomb torque c exceeds the gravity torque m g r), so after a
+        stop the phases are arbitrary.  Error of motor i: the circular mean of
+        the group's s_j theta_j minus s_i theta_i, wrapped to (-pi, pi].
+        """
+        errors = np.zeros(3)
+        theta = self._averager.latest_angles
+        w = self._target
+        if theta is None or self._mode != 'omega':
+            return errors
+        speeds = np.abs(w)
+        for level in np.unique(speeds[speeds > 0.0]):
+            group = np.flatnonzero(np.abs(speeds - level) <= 1e-9 * level)
+            if group.size < 2:
+                continue
+            phase = np.sign(w[group]) * theta[group]
+            mean = math.atan2(float(np.sum(np.sin(phase))), float(np.sum(np.cos(phase))))
+            errors[group] = np.remainder(mean - phase + math.pi, TWO_PI) - math.pi
+        return errors
+
+    @property
+    def omega_sync(self):
+        """Speed cap of a group while it synchronises [rad/s] (0.9 min omega_sl)."""
+        return self._omega_sync
+
+    @property
+    def synchronising(self):
+        """True while a phase-locked group is held at the sync speed."""
+        return self._mode == 'omega' and self._signature() is not None and \
+            self._synced != self._signature()
+
+    def _signature(self):
+        """Senses and speed groups of the command; None without a group to lock."""
+        if self._config.sync_tolerance == 0.0 or self._config.phase_time_constant == 0.0 \
+                or self._averager.latest_angles is None:
+            return None
+        w = self._target
+        speeds = np.abs(w)
+        groups = []
+        for level in np.unique(speeds[speeds > 0.0]):
+            group = np.flatnonzero(np.abs(speeds - level) <= 1e-9 * level)
+            if group.size >= 2:
+                groups.append(tuple((int(i), int(np.sign(w[i]))) for i in group))
+        return tuple(groups) or None
+
+    def _update_sync(self, errors):
+        signature = self._signature()
+        if signature is None or self._synced == signature:
+            return
+        if self._synced is not None:
+            self._synced = None   # another pattern: synchronise again
+        avg = self._averager.average
+        running = self._target != 0.0
+        at_speed = np.all(~running | (np.isfinite(avg) & (np.abs(avg) >= 0.97 * np.minimum(
+            np.abs(self._target), self._omega_sync))))
+        # In step and staying so: phases within the tolerance and the group's speeds
+        # within 0.5 % of each other (not a phase swinging through zero).
+        speeds = np.abs(avg[running])
+        steady = bool(np.all(np.isfinite(speeds))) and \
+            float(np.ptp(speeds)) <= 0.005 * float(np.max(speeds))
+        if at_speed and steady and np.max(np.abs(errors)) <= self._config.sync_tolerance:
+            self._synced = signature
+
+    def _phase_corrections(self):
+        """
+        Speed corrections [rad/s] of the phase lock: the leaders slow down.
+
+        Each motor ahead of the most lagging one of its group runs
+        (e_max - e_i) / phase_time_constant slower (at most phase_authority of
+        its speed), so the corrected speeds never exceed the command and
+        its limits (omega_tip / omega_hop margins).  Synchronous start: a
+        group that is not yet in step (a new pattern, or after a stop: stopped
+        motors land at any angle) runs at most at :attr:`omega_sync`, below
+        omega_sl, with up to SYNC_AUTHORITY of slow-down, until every phase
+        error is within ``sync_tolerance``; then it goes to its speed and stays
+        locked.
+        """
+        cfg = self._config
+        corrections = np.zeros(3)
+        if cfg.phase_time_constant == 0.0:
+            return corrections
+        errors = self.phase_errors()
+        self._update_sync(errors)
+        syncing = self.synchronising
+        w_set = np.abs(self._target)
+        if syncing:
+            w_set = np.minimum(w_set, self._omega_sync)
+        locked = errors != 0.0
+        if np.any(locked):
+            # error > 0: the motor lags the mean; the most lagging motor keeps its speed.
+            lag = np.where(locked, errors, -np.inf).max()
+            ahead = np.where(locked, lag - errors, 0.0)  # >= 0 rad
+            authority = SYNC_AUTHORITY if syncing else cfg.phase_authority
+            w_set = w_set - np.minimum(ahead / cfg.phase_time_constant, authority * w_set)
+        return np.sign(self._target) * w_set - self._target
+
     def _speed_loop(self):
         motor = self._params.motor
         avg = self._averager.average
         desired = np.zeros(3)
         error = np.zeros(3)
+        corrections = self._phase_corrections() if self._feedback else np.zeros(3)
         for i in range(3):
             w = self._target[i]
             if w == 0.0:
                 self._integral[i] = 0.0
                 continue
-            ff = voltage_for_speed(motor, w)
+            w_set = w + corrections[i]
+            ff = voltage_for_speed(motor, w_set)
             if self._feedback and math.isfinite(avg[i]):
-                error[i] = w - avg[i]
+                error[i] = w_set - avg[i]
             desired[i] = ff + self.kp * error[i] + self._integral[i]
         return desired, error

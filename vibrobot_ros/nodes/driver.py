@@ -9,8 +9,9 @@ Topics (reliable, keep last 10, volatile, unless said otherwise):
 
 - subscribes ``/motor_command`` (vibrobot_interfaces/MotorCommand): VOLTAGE
   (passed through, limited) or OMEGA (speeds tracked by feed-forward + PI on
-  the revolution-averaged measured speed).  The subscription takes the
-  serialized bytes and decodes them itself, so a message that does not
+  the revolution-averaged measured speed; motors commanded to the same |omega|
+  are phase-locked to the pattern's phasing, ``phase_time_constant_s``).  The
+  subscription takes the serialized bytes and decodes them itself, so a message that does not
   decode (e.g. a ``value`` array that is too short) or carries extra bytes is
   rejected with a warning instead of being dropped silently; then ``mode``,
   the length and finiteness of ``value`` are checked
@@ -93,6 +94,8 @@ class _Settings:
     command_timeout_s: float
     tracking_time_constant_s: float
     feedback_timeout_s: float
+    phase_time_constant_s: float
+    phase_authority: float
 
     def controller_config(self):
         """Return the :class:`ControllerConfig` (raises ValueError naming the setting)."""
@@ -100,7 +103,9 @@ class _Settings:
                                 speed_margin=self.speed_margin,
                                 ramp_rate=self.ramp_rate_v_per_s,
                                 command_timeout=self.command_timeout_s,
-                                tracking_time_constant=self.tracking_time_constant_s)
+                                tracking_time_constant=self.tracking_time_constant_s,
+                                phase_time_constant=self.phase_time_constant_s,
+                                phase_authority=self.phase_authority)
 
     def validate(self):
         """Raise ValueError naming the parameter if the settings do not fit together."""
@@ -122,7 +127,8 @@ class _Settings:
 
 
 _SETTING_NAMES = ('control_rate_hz', 'voltage_limit', 'speed_margin', 'ramp_rate_v_per_s',
-                  'command_timeout_s', 'tracking_time_constant_s', 'feedback_timeout_s')
+                  'command_timeout_s', 'tracking_time_constant_s', 'feedback_timeout_s',
+                  'phase_time_constant_s', 'phase_authority')
 
 
 def _motor_values(msg, field, index):
@@ -231,6 +237,13 @@ class DriverNode(Node):
         self.declare_parameter('tracking_time_constant_s', 0.02, double_descriptor(
             'closed-loop time constant of the speed loop (OMEGA commands) [s]; sets the PI '
             'gains', 0.001, 1.0))
+        self.declare_parameter('phase_time_constant_s', 0.05, double_descriptor(
+            'time constant of the phase lock of OMEGA commands [s]: motors commanded to the '
+            "same |omega| are held in step (s_i theta_i equal, the phasing of the paper's "
+            'patterns; Fig. 16 shows what an offset does); 0 = off', 0.0, 10.0))
+        self.declare_parameter('phase_authority', 0.05, double_descriptor(
+            'largest slow-down of a motor by the phase lock, as a fraction of its commanded '
+            'speed [-]', 0.0, 0.5))
         self.declare_parameter('feedback_timeout_s', 0.1, double_descriptor(
             'a /joint_states sample older than this is not used [s]; OMEGA commands then '
             'run on feed-forward only', 0.001, 10.0))
