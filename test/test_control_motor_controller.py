@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from vibrobot_ros.analysis import omega_hop, omega_tip
+from vibrobot_ros.analysis import omega_hop, omega_sl, omega_tip
 from vibrobot_ros.control import (
     classify_pattern, ControllerConfig, MotorController, RevolutionAverager,
 )
@@ -87,15 +87,16 @@ def settle_time(run, motor, target_abs, tol=0.01):
 
 @pytest.fixture(scope='module')
 def translation_run(params):
-    return closed_loop(params, (-W_TARGET, 0.0, W_TARGET), duration=0.8)
+    return closed_loop(params, (-W_TARGET, 0.0, W_TARGET), duration=1.2)
 
 
 @pytest.mark.parametrize('motor', [0, 2])
 def test_omega_target_settles_within_one_percent(translation_run, motor):
+    # From rest: the 20 V/s ramp, the synchronous start, then the 50 ms speed loop.
     settle, t_end, speed = settle_time(translation_run, motor, W_TARGET)
-    assert settle < 0.5, f'revolution average left +-1 % at {settle:.3f} s'
-    assert t_end[-1] > 0.75  # ... and stayed inside until the end of the run
-    late = speed[t_end > 0.5]
+    assert settle < 0.8, f'revolution average left +-1 % at {settle:.3f} s'
+    assert t_end[-1] > 1.15  # ... and stayed inside until the end of the run
+    late = speed[t_end > 0.8]
     assert late.size > 50
     np.testing.assert_allclose(late, W_TARGET, rtol=0.01)
     # the integral action removes the remaining error of the average
@@ -385,9 +386,9 @@ def test_gains(params):
     m = params.motor
     gain = (m.k_T / m.R) / (m.k_T ** 2 / m.R + m.b)
     tau_m = m.J / (m.k_T ** 2 / m.R + m.b)
-    assert ctrl.kp == pytest.approx((2 * tau_m / 0.02 - 1) / gain)
-    assert ctrl.ki == pytest.approx(tau_m / (gain * 0.02 ** 2))
-    assert ctrl.kp == pytest.approx(1.72e-3, rel=0.01)
+    assert ctrl.kp == pytest.approx((2 * tau_m / 0.05 - 1) / gain)
+    assert ctrl.ki == pytest.approx(tau_m / (gain * 0.05 ** 2))
+    assert ctrl.kp == pytest.approx(3.46e-4, rel=0.01)
 
 
 # -- revolution average ----------------------------------------------------------------
@@ -470,26 +471,30 @@ def _phase_spread(theta, signs):
     return np.abs(np.remainder(rel + math.pi, 2 * math.pi) - math.pi)
 
 
-@pytest.mark.parametrize('signs', [(-1.0, 0.0, 1.0), (1.0, 1.0, 1.0)])
-def test_synchronous_start_puts_the_masses_in_step_before_the_platform_moves(params, signs):
+@pytest.mark.parametrize('signs,delay', [((-1.0, 0.0, 1.0), 0), ((1.0, 1.0, 1.0), 0),
+                                         ((-1.0, 0.0, 1.0), 10)])
+def test_synchronous_start_puts_the_masses_in_step_before_the_platform_moves(params, signs,
+                                                                             delay):
     # Motors that stopped land at any angle; the paper's patterns need s_i theta_i equal.
+    # delay = 10: feedback 20 ms old (a loaded machine); the lock must stay stable.
     phases = (1.3, -0.4, -2.1)
     w = 0.97 * (omega_tip(params.platform) if signs[1] == 0.0 else omega_hop(params.platform))
     target = np.array(signs) * w
-    run = closed_loop(params, target, duration=0.8, phases=phases)
+    run = closed_loop(params, target, duration=1.5, phases=phases, feedback_delay=delay)
     ctrl, sim = run['ctrl'], run['sim']
     running = [i for i in range(3) if signs[i] != 0.0]
     spread = _phase_spread(run['theta'][:, running], np.array(signs)[running])
     fast = np.max(np.abs(run['omega'][:, running]), axis=1)
-    # The group stays below the sync speed (under omega_sl: no leg slides, Eq. 15) until
-    # the phases are within the tolerance, then runs up and stays locked.
-    first_fast = np.flatnonzero(fast > 1.05 * ctrl.omega_sync)[0]
+    # The group stays below omega_sl (no leg slides, Eq. 15; it aims at the sync speed,
+    # below that) until the phases are within the tolerance, then runs up and stays locked.
+    w_sl = min(omega_sl(params.platform, 'translation'), omega_sl(params.platform, 'rotation'))
+    first_fast = np.flatnonzero(fast > w_sl)[0]
     assert np.max(spread[first_fast]) <= 2 * ctrl.config.sync_tolerance
     assert np.max(spread[-1]) < 0.01   # rad; Fig. 16 shows what 5 deg (0.087 rad) does
     assert not ctrl.synchronising
     # Without the lock the same start runs out of step and the platform drifts sideways
     # (translation) or translates (rotation), as Fig. 16 shows for a 5 deg offset.
-    off = closed_loop(params, target, duration=0.8, phases=phases,
+    off = closed_loop(params, target, duration=1.5, phases=phases, feedback_delay=delay,
                       config=ControllerConfig(phase_time_constant=0.0))
     assert np.max(_phase_spread(off['theta'][-1:, running], np.array(signs)[running])) > 0.3
     locked_xy = np.hypot(*sim.pose[:2]) if signs[1] != 0.0 else abs(sim.pose[1])

@@ -23,10 +23,13 @@ Gains (pole placement): the linearised motor is K / (tau_m s + 1) with
 K = (k_T/R) / (k_T^2/R + b) and tau_m = ``physics.motor.time_constant``
 (40 ms for Table 1).  PI gains ``kp = (2 tau_m / tau_cl - 1) / K`` and
 ``ki = tau_m / (K tau_cl^2)`` put both closed-loop poles at -1/tau_cl
-(``ControllerConfig.tracking_time_constant``, default 20 ms: kp = 1.7e-3
-V s/rad, ki = 5.7e-2 V/rad for Table 1), so a model error (a disturbance
+(``ControllerConfig.tracking_time_constant``, default 50 ms: kp = 3.5e-4
+V s/rad, ki = 9.2e-3 V/rad for Table 1), so a model error (a disturbance
 after the feed-forward) decays with tau_cl, not with the slower tau_m that a
-pole-cancelling PI would leave.  Anti-windup: the integrator holds while the
+pole-cancelling PI would leave.  50 ms, not faster: the feedback arrives
+late (DDS, a loaded machine, the revolution average's half-revolution lag),
+and with 20 ms the loop oscillated once the samples were ~20 ms old.
+Anti-windup: the integrator holds while the
 output is limited (voltage limit or ramp) in the direction the error pushes,
 and it is bounded by the voltage limit.
 
@@ -74,9 +77,9 @@ MOTORS = ('D', 'E', 'F')
 PATTERNS = ('stopped', 'translation', 'rotation', 'other')
 TWO_PI = 2.0 * math.pi
 #: Synchronous start: the sync speed as a fraction of the smaller omega_sl.
-SYNC_FRACTION = 0.9
+SYNC_FRACTION = 0.8
 #: Largest slow-down of the leading motors while a group synchronises (fraction of speed).
-SYNC_AUTHORITY = 0.5
+SYNC_AUTHORITY = 0.3
 
 
 def _vector3(name, values):
@@ -142,16 +145,19 @@ class ControllerConfig:
     sync_tolerance: synchronous start: a group whose phases are further apart
         than this [rad] runs at most at the sync speed (below omega_sl, where
         the platform cannot move) until they are within it; 0 = off.
+    sync_timeout: a group still not in step after this long [s] runs to its
+        speed anyway (``MotorController.sync_timeouts`` counts it).
     """
 
     voltage_limit: float = 1.5
     speed_margin: float = 0.03
     ramp_rate: float = 20.0
     command_timeout: float = 0.5
-    tracking_time_constant: float = 0.02
-    phase_time_constant: float = 0.05
+    tracking_time_constant: float = 0.05
+    phase_time_constant: float = 0.15
     phase_authority: float = 0.05
     sync_tolerance: float = 0.02
+    sync_timeout: float = 2.0
 
     # name -> (low, high, low inclusive, unit)
     RANGES = {
@@ -163,6 +169,7 @@ class ControllerConfig:
         'phase_time_constant': (0.0, math.inf, True, 's'),
         'phase_authority': (0.0, 0.5, True, '-'),
         'sync_tolerance': (0.0, math.pi, True, 'rad'),
+        'sync_timeout': (0.0, math.inf, False, 's'),
     }
 
     def __post_init__(self):
@@ -402,7 +409,7 @@ class MotorController:
         self._params = params
         self._omega_tip = float(omega_tip(params.platform))
         self._omega_hop = float(omega_hop(params.platform))
-        # Sync speed of the synchronous start: 90 % of the smaller omega_sl (Eq. 15), where
+        # Sync speed of the synchronous start: 80 % of the smaller omega_sl (Eq. 15), where
         # no leg can slide, so phases can be set without moving the platform.
         self._omega_sync = SYNC_FRACTION * min(float(omega_sl(params.platform, 'translation')),
                                                float(omega_sl(params.platform, 'rotation')))
@@ -492,6 +499,9 @@ class MotorController:
         self._had_command = False
         self._feedback = False
         self._synced = None   # signature of the group that is in step, or None
+        self._corrections = np.zeros(3)   # speed changes of the phase lock [rad/s]
+        self._sync_start = None   # (signature, time) the group began to synchronise
+        self._sync_timeouts = 0
         self._averager.reset()
 
     @property
@@ -681,7 +691,12 @@ class MotorController:
             # first-order motor driven below it approaches the limit from below, so no
             # PI overshoot (stale feedback, the revolution average's lag) can carry it
             # past omega_tip / omega_hop.
-            cap = min(cap, voltage_for_speed(self._params.motor, self._report.speed_limit))
+            # A motor the phase lock slows gets the cap of its slower speed, so the lock
+            # still acts when the speed loop asks for more than the cap.
+            slow = np.abs(self._corrections)
+            cap = np.array([min(cap, voltage_for_speed(self._params.motor,
+                                                       max(self._report.speed_limit - d, 0.0)))
+                            for d in slow])
         limited = np.clip(desired, -cap, cap)
         step = cfg.ramp_rate * dt
         out = self._output + np.clip(limited - self._output, -step, step)
@@ -726,7 +741,7 @@ class MotorController:
 
     @property
     def omega_sync(self):
-        """Speed cap of a group while it synchronises [rad/s] (0.9 min omega_sl)."""
+        """Speed cap of a group while it synchronises [rad/s] (0.8 min omega_sl)."""
         return self._omega_sync
 
     @property
@@ -749,12 +764,27 @@ class MotorController:
                 groups.append(tuple((int(i), int(np.sign(w[i]))) for i in group))
         return tuple(groups) or None
 
+    @property
+    def sync_timeouts(self):
+        """How many groups gave up synchronising after ``sync_timeout``."""
+        return self._sync_timeouts
+
     def _update_sync(self, errors):
         signature = self._signature()
         if signature is None or self._synced == signature:
             return
         if self._synced is not None:
             self._synced = None   # another pattern: synchronise again
+        t = self._t_prev if self._t_prev is not None else 0.0
+        if self._sync_start is None or self._sync_start[0] != signature:
+            self._sync_start = (signature, t)
+        if t - self._sync_start[1] > self._config.sync_timeout:
+            _log.warning('phase lock: group %s not in step after %.2f s (errors %s rad); '
+                         'running to speed anyway', signature, t - self._sync_start[1],
+                         np.round(errors, 3))
+            self._sync_timeouts += 1
+            self._synced = signature
+            return
         avg = self._averager.average
         running = self._target != 0.0
         at_speed = np.all(~running | (np.isfinite(avg) & (np.abs(avg) >= 0.97 * np.minimum(
@@ -806,6 +836,7 @@ class MotorController:
         desired = np.zeros(3)
         error = np.zeros(3)
         corrections = self._phase_corrections() if self._feedback else np.zeros(3)
+        self._corrections = corrections
         for i in range(3):
             w = self._target[i]
             if w == 0.0:

@@ -234,10 +234,10 @@ class DriverNode(Node):
         self.declare_parameter('command_timeout_s', 0.5, double_descriptor(
             'watchdog [s]: with no valid /motor_command for this long all motors get 0 V '
             '(at least two control periods)', 0.001, 60.0))
-        self.declare_parameter('tracking_time_constant_s', 0.02, double_descriptor(
+        self.declare_parameter('tracking_time_constant_s', 0.05, double_descriptor(
             'closed-loop time constant of the speed loop (OMEGA commands) [s]; sets the PI '
             'gains', 0.001, 1.0))
-        self.declare_parameter('phase_time_constant_s', 0.05, double_descriptor(
+        self.declare_parameter('phase_time_constant_s', 0.15, double_descriptor(
             'time constant of the phase lock of OMEGA commands [s]: motors commanded to the '
             "same |omega| are held in step (s_i theta_i equal, the phasing of the paper's "
             'patterns; Fig. 16 shows what an offset does); 0 = off', 0.0, 10.0))
@@ -474,6 +474,9 @@ class DriverNode(Node):
             'commands rejected': str(self._rejected),
             'last rejection': self._last_rejection,
             'watchdog stops': str(self._watchdog_stops),
+            'phase errors [rad]': ', '.join(f'{v:.4f}' for v in c.phase_errors()),
+            'synchronising': 'yes' if c.synchronising else 'no',
+            'sync timeouts': str(c.sync_timeouts),
         }
         status = DiagnosticStatus(
             level=level, name=f'{self.get_name()}: motors', hardware_id='vibrobot',
