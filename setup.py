@@ -16,10 +16,12 @@ console_scripts = [
     # 'vibrobot-*' aliases are the same nodes for a plain pip install.
     'simulator = vibrobot_ros.nodes.simulator:main',
     'driver = vibrobot_ros.nodes.driver:main',
-    # 'planner = vibrobot_ros.nodes.planner:main',
+    'planner = vibrobot_ros.nodes.planner:main',
     'vibrobot-simulator = vibrobot_ros.nodes.simulator:main',
     'vibrobot-driver = vibrobot_ros.nodes.driver:main',
-    # 'vibrobot-planner = vibrobot_ros.nodes.planner:main',
+    'hardware_bridge = vibrobot_ros.nodes.hardware_bridge:main',
+    'vibrobot-hardware-bridge = vibrobot_ros.nodes.hardware_bridge:main',
+    'vibrobot-planner = vibrobot_ros.nodes.planner:main',
 ]
 
 
@@ -50,9 +52,10 @@ setup(
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
         ('share/' + package_name, ['package.xml']),
         ('share/' + package_name + '/config', sorted(glob('config/*.yaml'))),
+        ('share/' + package_name + '/launch', sorted(glob('launch/*.launch.py'))),
     ],
     include_package_data=False,
-    install_requires=['setuptools', 'numpy', 'scipy', 'pyyaml', 'numba'],
+    install_requires=['setuptools', 'numpy', 'scipy', 'pyyaml', 'numba', 'mcap', 'pyserial'],
     zip_safe=False,
     maintainer='vibrobot_ros maintainers',
     maintainer_email='maintainers@vibrobot-ros.invalid',

@@ -1,0 +1,140 @@
+"""
+Step per cycle with voltage-driven DC motors: the effect of the in-revolution speed ripple.
+
+The cycle solution (:mod:`.cycle`, Eq. 17-39) and the paper's inverse (Sec. 8)
+assume constant motor speeds.  A DC motor at constant voltage (Eq. 11) is
+not constant within a revolution: the gravity torque of the eccentric mass,
+m g r sin(theta) against J = m r^2, ripples the speed by about
+(g / r) / omega^2 ~ 0.5 % at 10,000 rpm, and the platform's reaction adds
+a little.  The actuation force goes as omega^2, so it ripples twice as
+much, in phase with theta, and the net step -- a small difference of large
+forward and reverse excursions -- comes out 2-8 % below the constant-speed
+x_total at the same mean speed (Table 2 platform, Table 1 motor).  A loop
+that only sees revolution-averaged speeds (the driver, at 500 Hz against a
+~170 Hz ripple) cannot flatten it.
+
+:class:`DcStepModel` measures that ratio with the physics core (the
+simulator's own model), once per primitive at a few speeds across the
+locomotion range, and gives step(omega) = ratio(omega) x_total(omega), the
+step an open-loop executor should count per revolution at mean speed omega.
+"""
+
+import math
+
+import numpy as np
+
+from .critical_speeds import as_platform, omega_c, omega_hop, omega_tip
+from .cycle import solve_cycle
+from ..physics.motor import voltage_for_speed
+from ..physics.simulation import PlatformSimulator
+
+__all__ = ['DcStepModel', 'dc_step_ratio', 'stop_tail']
+
+_TWO_PI = 2.0 * math.pi
+
+
+def dc_step_ratio(params, signs, omega, kind, settle_revolutions=60, revolutions=240):
+    """
+    Ratio of the mean step with DC motors at constant voltage to the constant-speed step.
+
+    The motors with nonzero ``signs`` (D, E, F) get the voltage whose steady
+    speed (Eq. 11) is ``signs * omega``; after ``settle_revolutions`` the
+    step per revolution of the reference motor is compared with
+    :func:`~.cycle.solve_cycle` at the measured mean speed.  Returns
+    (ratio, mean speed [rad/s]).  The motors settle with their time constant
+    (about 7 revolutions, Eq. 11), but the step then wanders by +-10 % from one
+    20-revolution window to the next (the ripple and the stick-slip cycle beat),
+    so the mean needs a long window: 240 revolutions average it to ~0.3 %.
+    """
+    signs = np.asarray(signs, dtype=float)
+    volts = [voltage_for_speed(params.motor, s * omega) for s in signs]
+    sim = PlatformSimulator(params)
+    sim.set_voltages(volts)
+    ref = int(np.flatnonzero(signs)[0])
+    sim.set_reference_motor(ref)
+    period = _TWO_PI / omega
+    sim.advance(settle_revolutions * period)
+    pose0, theta0, t0 = sim.pose, sim.motor_angles[ref], sim.t
+    sim.advance(revolutions * period)
+    pose1, theta1, t1 = sim.pose, sim.motor_angles[ref], sim.t
+    revs = abs(theta1 - theta0) / _TWO_PI
+    w_mean = abs(theta1 - theta0) / (t1 - t0)
+    ideal = abs(solve_cycle(params.platform, w_mean, kind).total)
+    if kind == 'translation':
+        moved = math.hypot(pose1[0] - pose0[0], pose1[1] - pose0[1])
+    else:
+        moved = abs(pose1[2] - pose0[2])
+    return (moved / revs) / ideal, w_mean
+
+
+class DcStepModel:
+    """
+    Step per cycle of a primitive driven by DC motors: ratio(omega) x_total(omega).
+
+    The ratio is measured by :func:`dc_step_ratio` at ``samples`` speeds from
+    just above omega_c to ``(1 - margin)`` omega_tip / omega_hop, on first use
+    of each primitive (``signs``), and interpolated linearly in between (held
+    constant outside).
+    """
+
+    def __init__(self, params, margin=0.03, samples=6):
+        self._params = params
+        self._margin = float(margin)
+        self._samples = int(samples)
+        self._tables = {}
+
+    def _table(self, signs, kind):
+        key = tuple(float(s) for s in signs)
+        if key not in self._tables:
+            platform = as_platform(self._params)
+            top = omega_tip(platform) if kind == 'translation' else omega_hop(platform)
+            low = omega_c(platform, kind)
+            high = (1.0 - self._margin) * top
+            # Close to omega_c the step vanishes and the ratio is ill-conditioned.
+            speeds = np.linspace(low + 0.25 * (high - low), high, self._samples)
+            rows = sorted(dc_step_ratio(self._params, signs, w, kind)[::-1] for w in speeds)
+            self._tables[key] = (np.array([r[0] for r in rows]),
+                                 np.array([r[1] for r in rows]))
+        return self._tables[key]
+
+    def ratio(self, signs, kind, omega):
+        """Measured ratio at |omega| [rad/s] for the primitive ``signs``."""
+        w, r = self._table(signs, kind)
+        return float(np.interp(abs(omega), w, r))
+
+    def step(self, signs, kind, omega):
+        """Step per cycle [m or rad, >= 0] at mean speed |omega| with DC motors."""
+        ideal = abs(solve_cycle(self._params.platform, omega, kind).total)
+        return 0.0 if ideal == 0.0 else ideal * self.ratio(signs, kind, omega)
+
+
+def stop_tail(params, signs, kind, omega, ramp_rate, latency, settle_revolutions=60):
+    """
+    Motion [m or rad] after a stop command, with DC motors at steady speed ``omega``.
+
+    The motors run at the steady voltages of ``signs * omega`` (Eq. 11); the
+    stop takes effect after ``latency`` [s] and ramps every voltage to 0 at
+    ``ramp_rate`` [V/s] (the driver's ramp limit), until every motor stopped.
+    Returns the distance (translation) or |rotation| covered from the stop
+    command on: what an open-loop executor must end early by.
+    """
+    signs = np.asarray(signs, dtype=float)
+    volts = np.array([voltage_for_speed(params.motor, s * omega) for s in signs])
+    sim = PlatformSimulator(params)
+    sim.set_voltages(volts)
+    sim.set_reference_motor(int(np.flatnonzero(signs)[0]))
+    sim.advance(settle_revolutions * _TWO_PI / omega)
+    pose0 = sim.pose
+    if latency > 0.0:
+        sim.advance(latency)
+    dt = 5e-4
+    for _ in range(4000):   # at most 2 s
+        volts = np.sign(volts) * np.maximum(np.abs(volts) - ramp_rate * dt, 0.0)
+        sim.set_voltages(volts)
+        sim.advance(dt)
+        if not np.any(volts) and np.all(np.abs(sim.motor_speeds) < 1.0):
+            break
+    pose1 = sim.pose
+    if kind == 'translation':
+        return math.hypot(pose1[0] - pose0[0], pose1[1] - pose0[1])
+    return abs(pose1[2] - pose0[2])

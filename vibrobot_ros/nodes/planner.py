@@ -1,0 +1,557 @@
+"""
+Planner node: paths and step requests to motor speed commands, timed by motor cycles.
+
+``ros2 run vibrobot_ros planner`` (console script ``vibrobot-planner``)::
+
+    vibrobot-planner --ros-args --params-file config/platform.yaml -p speed_margin:=0.03
+
+A thin adapter over :func:`vibrobot_ros.planning.plan_path` (segments to step
+blocks, with the paper's Newton-Raphson inverse omega = f^-1(step), Sec. 8)
+and :class:`vibrobot_ros.control.step_executor.StepExecutor` (runs the blocks
+against the measured motor angles).
+
+Interfaces (reliable, keep last 10, volatile, unless said otherwise):
+
+- action server ``/follow_path`` (vibrobot_interfaces/action/FollowPath):
+  goal = segments (body frame of the pose where each segment starts) and an
+  optional ``max_step``; feedback = segment index, cycles done / total and
+  the current pose from ``/odom``; result = success, final pose, error to
+  the target (the pose the segments ask for, from the pose at goal start)
+  and the re-planning notes.  One goal at a time: a new goal (or a
+  ``/cmd_step``) preempts the running one, which is aborted with a message
+  saying so.  Cancel commands zero speed at the next control tick (one
+  control period) and the goal ends cancelled once the motors stopped.  A
+  goal that cannot be planned (NaN, negative distance, unknown kind) is
+  accepted and aborted with the reason in ``message``, so the client sees it.
+- subscribes ``/cmd_step`` (vibrobot_interfaces/StepCommand): ``cycles``
+  motor cycles of the per-cycle step ``step`` (body frame); the primitive
+  whose direction matches is used, otherwise the request is refused with a
+  warning giving the reason.  ``cycles`` = 0 stops.
+- subscribes ``/joint_states`` (sensor-data QoS) for the motor angles and
+  speeds that time the steps, and ``/odom`` for feedback and results (never
+  to close the loop: execution is open loop, as in Sec. 8).
+- publishes ``/motor_command`` (vibrobot_interfaces/MotorCommand, mode
+  OMEGA) for the driver at ``control_rate_hz`` while a job runs, zero speeds
+  until the motors stopped after it, then nothing (so the driver's watchdog
+  takes over).
+
+Parameters: every platform key of config/platform.yaml (the planner solves
+the same model as the simulator), ``speed_margin`` (omega_max below
+omega_tip / omega_hop, as the driver's), ``control_rate_hz``,
+``goal_tolerance`` (relative error for ``success``), ``direction_tolerance``
+(how close a /cmd_step direction must be to a primitive).
+"""
+
+from dataclasses import dataclass
+import math
+import os
+import signal
+import sys
+
+from nav_msgs.msg import Odometry
+import numpy as np
+from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
+import rclpy
+from rclpy.action import ActionServer, CancelResponse, GoalResponse
+from rclpy.exceptions import ParameterException
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.signals import SignalHandlerOptions
+from rclpy.task import Future
+from sensor_msgs.msg import JointState
+from vibrobot_interfaces.action import FollowPath
+from vibrobot_interfaces.msg import LegForces, MotorCommand, PathSegment, StepCommand
+
+from .common import check_platform_update, declare_platform_parameters, DEFAULT_QOS, \
+    double_descriptor, MOTOR_NAMES
+from ..analysis.critical_speeds import omega_sl, RPM
+from ..analysis.cycle import solve_cycle
+from ..analysis.motor_ripple import DcStepModel, stop_tail
+from ..control.step_executor import StepExecutor
+from ..planning import plan_path, plan_step_command, Segment
+
+__all__ = ['PlannerNode', 'main']
+
+TOPIC_COMMAND = '/motor_command'
+TOPIC_JOINTS = '/joint_states'
+TOPIC_ODOM = '/odom'
+TOPIC_STEP = '/cmd_step'
+TOPIC_LEGS = '/leg_forces'
+ACTION_NAME = '/follow_path'
+
+#: Motors below this fraction of the smallest omega_sl count as stopped.  Below omega_sl
+#: the platform cannot move (Sec. 5.1), but a pattern change must wait for a near stop:
+#: a motor that has to reverse lags the others by its whole spin-down, and the motors
+#: then run as an unbalanced pattern that translates, rotates and can tip the platform.
+STOP_FRACTION = 0.02
+
+#: Default speed margin: the driver's 3 % plus 1 % of headroom.  At the driver's own
+#: limit its voltage cap (the steady state of the limit, Eq. 11) leaves the speed loop no
+#: room, and the motors creep up to speed over many revolutions of uncertain steps.
+PLANNER_SPEED_MARGIN = 0.04
+
+JOINT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=2,
+                       reliability=ReliabilityPolicy.BEST_EFFORT)
+
+#: A job whose motors turned this many times the planned cycles (plus a margin for
+#: transients) without reaching the target is stopped: something is wrong.
+RUNAWAY_FACTOR, RUNAWAY_MARGIN = 3, 100
+
+_SETTING_NAMES = ('speed_margin', 'control_rate_hz', 'goal_tolerance', 'direction_tolerance',
+                  'motor_model', 'command_latency_s', 'driver_ramp_rate_v_per_s')
+MOTOR_MODELS = ('dc', 'ideal')
+
+
+@dataclass
+class _Job:
+    """One running request: a FollowPath goal or a /cmd_step."""
+
+    name: str
+    plan: object
+    target: tuple            # (x, y, psi) the request asks for, world frame
+    start: tuple             # pose at the start
+    goal_handle: object = None
+    future: Future = None
+    notes: tuple = ()
+    scale: tuple = (0.0, 0.0)  # total translation [m] and rotation [rad] requested
+    failed: bool = False       # stopped because the platform tipped
+
+
+def yaw_of(q):
+    """Heading [rad] of a quaternion about +z (planar platform)."""
+    return math.atan2(2.0 * (q.w * q.z + q.x * q.y), 1.0 - 2.0 * (q.y * q.y + q.z * q.z))
+
+
+def compose_targets(start, segments):
+    """
+    Return the world pose (x, y, psi) the segments lead to from ``start``.
+
+    Each segment is given in the body frame of the pose where it starts.
+    """
+    x, y, psi = start
+    for seg in segments:
+        if seg.kind == 'translate':
+            x += seg.distance * math.cos(psi + seg.direction)
+            y += seg.distance * math.sin(psi + seg.direction)
+        else:
+            psi += seg.angle
+    return x, y, psi
+
+
+def segment_from_msg(msg):
+    """Convert a PathSegment message into a planning :class:`Segment` (ValueError if bad)."""
+    kinds = {PathSegment.TRANSLATE: 'translate', PathSegment.ROTATE: 'rotate'}
+    if msg.kind not in kinds:
+        raise ValueError(f'segment kind {msg.kind} is neither TRANSLATE (0) nor ROTATE (1)')
+    values = {'distance': msg.distance, 'direction': msg.direction, 'angle': msg.angle,
+              'step_size': msg.step_size}
+    for name, value in values.items():
+        if not math.isfinite(value):
+            raise ValueError(f'segment field {name!r} = {value!r} is not finite')
+    return Segment(kind=kinds[msg.kind], **values)
+
+
+class PlannerNode(Node):
+    """ROS 2 adapter of the path planner and the cycle-timed step executor."""
+
+    def __init__(self, node_name='planner', **kwargs):
+        super().__init__(node_name, **kwargs)
+        self._params = declare_platform_parameters(self)
+        self._declare_node_parameters()
+        self._settings = self._read_settings()
+        stop_speed = STOP_FRACTION * min(omega_sl(self._params.platform, 'translation'),
+                                         omega_sl(self._params.platform, 'rotation'))
+        self._dc_model = DcStepModel(self._params, self._settings['speed_margin'])
+        self._tail_steps = {}         # primitive name -> expected tail after a stop [steps]
+        self._executor = StepExecutor(self._step_of, stop_speed, tail_of=self._tail_of,
+                                      on_tail=self._learn_tail)
+        self._job = None
+        self._odom = None             # (x, y, psi)
+        self._publishing = False      # a job (or its final stop) is commanding speeds
+        self._refused = 0
+        self._tipped = False          # /leg_forces says STATE_TIPPED (simulator only)
+        self._command = MotorCommand(mode=MotorCommand.OMEGA)
+
+        self._command_pub = self.create_publisher(MotorCommand, TOPIC_COMMAND, DEFAULT_QOS)
+        # Best effort (matches any publisher) and a short queue: the newest sample counts.
+        # A backlog would make every stop late by its age (at ~1 kHz, a deep queue on a
+        # loaded machine was 80 ms = 12 revolutions late); with unwrapped angles (the
+        # simulator's) the samples dropped instead cost nothing.
+        self._joint_sub = self.create_subscription(
+            JointState, TOPIC_JOINTS, self.joint_states_callback, JOINT_QOS)
+        self._odom_sub = self.create_subscription(
+            Odometry, TOPIC_ODOM, self.odom_callback, DEFAULT_QOS)
+        self._step_sub = self.create_subscription(
+            StepCommand, TOPIC_STEP, self.step_command_callback, DEFAULT_QOS)
+        self._legs_sub = self.create_subscription(
+            LegForces, TOPIC_LEGS, self.leg_forces_callback, DEFAULT_QOS)
+        self._action = ActionServer(
+            self, FollowPath, ACTION_NAME, execute_callback=self._execute_goal,
+            goal_callback=self._goal_callback, handle_accepted_callback=self._goal_accepted,
+            cancel_callback=self._cancel_callback)
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+        self._timer = self.create_timer(1.0 / self._settings['control_rate_hz'],
+                                        self.control_callback)
+        self.get_logger().info(
+            f'planner ready: {ACTION_NAME} and {TOPIC_STEP} -> {TOPIC_COMMAND} (OMEGA) at '
+            f'{self._settings["control_rate_hz"]:g} Hz; speed margin '
+            f'{self._settings["speed_margin"]:g}; motor model '
+            f'{self._settings["motor_model"]!r}; motors count as stopped below '
+            f'{stop_speed / RPM:.0f} rpm')
+
+    # -- parameters ----------------------------------------------------------------------
+    def _declare_node_parameters(self):
+        self.declare_parameter('speed_margin', PLANNER_SPEED_MARGIN, double_descriptor(
+            'largest motor speed as a fraction below omega_tip (translation) or omega_hop '
+            "(rotation) [-]; the feasible steps follow from it.  Same meaning as the driver's "
+            'speed_margin (0.03); 1 % more by default, so the driver keeps headroom to reach '
+            'the speed quickly', 0.0, 0.5))
+        self.declare_parameter('control_rate_hz', 50.0, double_descriptor(
+            'rate of /motor_command while a job runs [Hz] (read at start-up); keep it well '
+            "above 2 / the driver's command_timeout_s", 2.0, 1000.0, read_only=True))
+        self.declare_parameter('goal_tolerance', 0.05, double_descriptor(
+            'a path succeeds if its final position error is within this fraction of the '
+            'requested translation (and its heading error of the requested rotation), or '
+            'within one step [-]', 0.0, 1.0))
+        self.declare_parameter('direction_tolerance', 0.01, double_descriptor(
+            'largest angle between a /cmd_step direction and a primitive direction [rad]',
+            0.0, 0.5))
+        self.declare_parameter('command_latency_s', 0.005, double_descriptor(
+            "expected delay from a zero command to the motors [s] (DDS, the driver's "
+            'control period); with driver_ramp_rate_v_per_s it sets the first estimate of '
+            'the motion after a stop, which the planner then learns from each stop', 0.0, 1.0))
+        self.declare_parameter('driver_ramp_rate_v_per_s', 20.0, double_descriptor(
+            "the driver's ramp_rate_v_per_s [V/s] (spin-down of the first stop estimate)",
+            0.01, 10000.0))
+        self.declare_parameter('motor_model', 'dc', ParameterDescriptor(
+            description='forward model that counts the steps of each revolution: dc (DC '
+                        'motors at constant voltage, Eq. 11: the in-revolution speed ripple '
+                        'lowers the step 2-8 %, measured with the physics core) or ideal '
+                        '(constant speeds, as the simulator with motor_input:=omega and the '
+                        "paper's Sec. 8)", additional_constraints='dc or ideal'))
+
+    def _read_settings(self, overrides=None):
+        values = {name: self.get_parameter(name).value for name in _SETTING_NAMES}
+        values.update(overrides or {})
+        if values['motor_model'] not in MOTOR_MODELS:
+            raise ValueError(f"parameter 'motor_model' = {values['motor_model']!r} is not one "
+                             f'of {", ".join(MOTOR_MODELS)}')
+        return values
+
+    def _on_set_parameters(self, parameters):
+        for p in parameters:
+            if isinstance(p.value, float) and not math.isfinite(p.value):
+                return SetParametersResult(
+                    successful=False, reason=f'parameter {p.name!r} must be finite')
+        ok, reason, params = check_platform_update(self._params, parameters)
+        if not ok:
+            return SetParametersResult(successful=False, reason=reason)
+        changes = {p.name: p.value for p in parameters if p.name in _SETTING_NAMES}
+        try:
+            settings = self._read_settings(changes)
+        except ValueError as exc:
+            return SetParametersResult(successful=False, reason=str(exc))
+        if self._job is not None and (params is not self._params or changes):
+            return SetParametersResult(
+                successful=False, reason='parameters cannot change while a path runs')
+        if params is not self._params or 'speed_margin' in changes:
+            self._dc_model = DcStepModel(params, settings['speed_margin'])
+        if params is not self._params or changes:
+            self._tail_steps = {}
+        self._params = params
+        self._settings = settings
+        return SetParametersResult(successful=True)
+
+    # -- model -----------------------------------------------------------------------------
+    def _step_of(self, primitive, omega):
+        """Step per revolution at mean speed omega: the executor's forward model."""
+        if self._settings['motor_model'] == 'dc':
+            return self._dc_model.step(primitive.signs, primitive.kind, omega)
+        return abs(solve_cycle(self._params.platform, omega, primitive.kind).total)
+
+    def _tail_of(self, block):
+        """Motion expected after the zero command that ends ``block`` [m or rad]."""
+        key = block.primitive.name
+        if key not in self._tail_steps:
+            if self._settings['motor_model'] == 'dc':
+                tail = stop_tail(self._params, block.primitive.signs, block.primitive.kind,
+                                 block.omega, self._settings['driver_ramp_rate_v_per_s'],
+                                 self._settings['command_latency_s'])
+                self._tail_steps[key] = tail / max(self._step_of(block.primitive,
+                                                                 block.omega), 1e-300)
+            else:   # ideal speed sources stop at once: only the latency counts
+                self._tail_steps[key] = (self._settings['command_latency_s'] * block.omega
+                                         / (2.0 * math.pi))
+        return self._tail_steps[key] * block.step
+
+    def _learn_tail(self, block, length):
+        """Blend the measured motion after a stop into the estimate for its primitive."""
+        if block.step <= 0.0 or not math.isfinite(length):
+            return
+        key = block.primitive.name
+        measured = length / block.step
+        old = self._tail_steps.get(key, measured)
+        self._tail_steps[key] = 0.5 * old + 0.5 * measured
+        self.get_logger().debug(f'stop tail of {key}: measured {measured:.2f} steps, '
+                                f'estimate {self._tail_steps[key]:.2f}')
+
+    # -- inputs ------------------------------------------------------------------------------
+    def odom_callback(self, msg):
+        """Keep the newest pose (x, y, psi), for feedback and results."""
+        p = msg.pose.pose
+        values = (p.position.x, p.position.y, yaw_of(p.orientation))
+        if all(math.isfinite(v) for v in values):
+            self._odom = values
+
+    def leg_forces_callback(self, msg):
+        """Track tipping: a tipped platform cannot follow a path (until reset)."""
+        tipped = msg.state == LegForces.STATE_TIPPED
+        if tipped and not self._tipped and self._job is not None:
+            self.get_logger().error(f'{TOPIC_LEGS}: the platform tipped; stopping '
+                                    f'{self._job.name}')
+            self._stop_job('the platform tipped (a leg left the ground); reset it')
+            self._job.failed = True
+        self._tipped = tipped
+
+    def joint_states_callback(self, msg):
+        """Feed the motor angles and speeds to the executor (time = header stamp)."""
+        try:
+            index = [list(msg.name).index(name) for name in MOTOR_NAMES]
+            theta = np.array([msg.position[i] for i in index], dtype=float)
+            omega = np.array([msg.velocity[i] for i in index], dtype=float)
+        except (ValueError, IndexError):
+            self.get_logger().warning(f'{TOPIC_JOINTS} without positions and velocities of '
+                                      f'{", ".join(MOTOR_NAMES)}: sample ignored',
+                                      throttle_duration_sec=1.0)
+            return
+        stamp = msg.header.stamp
+        t = stamp.sec + 1e-9 * stamp.nanosec
+        if t == 0.0:
+            t = self.get_clock().now().nanoseconds * 1e-9
+        before = self._executor.command()
+        self._executor.update(t, theta, omega)
+        if self._publishing and np.any(self._executor.command() != before):
+            self._publish_command()   # a block ended: do not wait for the next tick
+
+    def step_command_callback(self, msg):
+        """Run ``cycles`` cycles of one per-cycle step, or stop for ``cycles`` = 0."""
+        s = msg.step
+        unused = (s.linear.z, s.angular.x, s.angular.y)
+        if int(msg.cycles) == 0:
+            self.get_logger().info(f'{TOPIC_STEP} with cycles = 0: stopping')
+            self._stop_job('stopped by a /cmd_step with cycles = 0')
+            return
+        try:
+            if any(v != 0.0 for v in unused):
+                raise ValueError('step.linear.z, step.angular.x and step.angular.y must be 0')
+            block = plan_step_command(
+                self._params, s.linear.x, s.linear.y, s.angular.z, int(msg.cycles),
+                margin=self._settings['speed_margin'],
+                direction_tol=self._settings['direction_tolerance'])
+        except ValueError as exc:
+            self._refused += 1
+            self.get_logger().warning(f'{TOPIC_STEP} refused: {exc}')
+            return
+        start = self._odom or (0.0, 0.0, 0.0)
+        dx, dy, dpsi = (float(v) * int(msg.cycles) for v in (s.linear.x, s.linear.y,
+                                                             s.angular.z))
+        c, sn = math.cos(start[2]), math.sin(start[2])
+        target = (start[0] + c * dx - sn * dy, start[1] + sn * dx + c * dy, start[2] + dpsi)
+        self._begin(_Job(name=f'/cmd_step x{int(msg.cycles)} ({block.primitive.name})',
+                         plan=None, target=target, start=start,
+                         scale=(math.hypot(dx, dy), abs(dpsi))), [block])
+
+    # -- action server ------------------------------------------------------------------------
+    def _goal_callback(self, goal_request):
+        return GoalResponse.ACCEPT
+
+    def _cancel_callback(self, goal_handle):
+        return CancelResponse.ACCEPT
+
+    def _goal_accepted(self, goal_handle):
+        goal_handle.execute()
+
+    async def _execute_goal(self, goal_handle):
+        goal = goal_handle.request
+        future = Future()
+        try:
+            segments = [segment_from_msg(m) for m in goal.segments]
+            if not math.isfinite(goal.max_step) or goal.max_step < 0.0:
+                raise ValueError(f'max_step = {goal.max_step!r} must be finite and >= 0')
+            plan = plan_path(self._params, segments, max_step=goal.max_step,
+                             margin=self._settings['speed_margin'])
+        except ValueError as exc:
+            self.get_logger().warning(f'{ACTION_NAME}: goal refused: {exc}')
+            goal_handle.abort()
+            return FollowPath.Result(success=False, message=f'cannot plan this path: {exc}')
+        start = self._odom or (0.0, 0.0, 0.0)
+        total_t = sum(s.distance for s in segments if s.kind == 'translate')
+        total_r = sum(abs(s.angle) for s in segments if s.kind == 'rotate')
+        notes = tuple(plan.notes)   # every segment's re-planning notes
+        job = _Job(name=f'{ACTION_NAME} goal ({len(segments)} segments, '
+                        f'{plan.total_cycles} cycles)',
+                   plan=plan, target=compose_targets(start, segments), start=start,
+                   goal_handle=goal_handle, future=future, notes=notes,
+                   scale=(total_t, total_r))
+        for note in notes:
+            self.get_logger().info(f'{ACTION_NAME}: {note}')
+        self._begin(job, list(plan.blocks))
+        return await future
+
+    # -- jobs ------------------------------------------------------------------------------------
+    def _begin(self, job, blocks):
+        if self._tipped:
+            job.notes += ('the platform is tipped (/leg_forces); reset it first',)
+            job.failed = True
+            blocks = []
+        if self._job is not None:
+            self._finish(self._job, 'preempted', f'preempted by {job.name}')
+        self._job = job
+        for block in blocks:   # the models' tables now, not mid-path
+            if self._settings['motor_model'] == 'dc':
+                self._dc_model.ratio(block.primitive.signs, block.primitive.kind, block.omega)
+            self._tail_of(block)
+        self._executor.start(blocks)
+        self._publishing = True
+        self.get_logger().info(f'running {job.name}: {len(blocks)} blocks')
+
+    def _stop_job(self, reason):
+        if self._job is not None:
+            self._executor.cancel()
+            self._job.notes = self._job.notes + (reason,)
+
+    def control_callback(self):
+        """Publish the executor's command; feedback; finish a job once the motors stopped."""
+        job = self._job
+        if job is not None and job.goal_handle is not None:
+            if job.goal_handle.is_cancel_requested:
+                self._executor.cancel()
+            elif not job.goal_handle.is_active:
+                self._executor.cancel()
+        if self._publishing:
+            self._publish_command()
+        if job is None:
+            if self._executor.done or not self._executor.active:
+                self._publishing = False
+            return
+        status = self._executor.status()
+        if (status.phase == 'run' and status.cycles_done >
+                RUNAWAY_FACTOR * status.cycles_total + RUNAWAY_MARGIN):
+            self.get_logger().error(f'{job.name}: {status.cycles_done} cycles for '
+                                    f'{status.cycles_total} planned; stopping')
+            self._stop_job(f'stopped after {status.cycles_done} cycles for '
+                           f'{status.cycles_total} planned (no progress)')
+            job.failed = True
+        if job.goal_handle is not None and job.goal_handle.is_active:
+            x, y, psi = self._odom or (math.nan, math.nan, math.nan)
+            job.goal_handle.publish_feedback(FollowPath.Feedback(
+                segment_index=max(status.segment_index, 0), cycles_done=status.cycles_done,
+                cycles_total=status.cycles_total, x=x, y=y, psi=psi))
+        if self._executor.done:
+            outcome = ('failed' if job.failed else 'cancelled' if status.cancelled else 'done')
+            self._finish(job, outcome, '')
+            self._publishing = False
+
+    def _publish_command(self):
+        self._command.header.stamp = self.get_clock().now().to_msg()
+        self._command.value = self._executor.command()
+        self._command_pub.publish(self._command)
+
+    def _finish(self, job, outcome, message):
+        """End ``job`` (done, cancelled or preempted) and answer its goal, if any."""
+        if self._job is job:
+            self._job = None
+        final = self._odom or (math.nan, math.nan, math.nan)
+        error_m = math.hypot(final[0] - job.target[0], final[1] - job.target[1])
+        error_rad = abs(math.remainder(final[2] - job.target[2], 2.0 * math.pi))
+        tol = self._settings['goal_tolerance']
+        status = self._executor.status()
+        step_t = max([b.step for b in self._executor.blocks
+                      if b.primitive.kind == 'translation'] or [0.0])
+        step_r = max([b.step for b in self._executor.blocks
+                      if b.primitive.kind == 'rotation'] or [0.0])
+        success = (outcome == 'done' and error_m <= max(tol * job.scale[0], step_t) + 1e-12
+                   and error_rad <= max(tol * job.scale[1], step_r) + 1e-12)
+        summary = (f'{outcome}: {status.cycles_done} cycles; error {error_m * 1e6:.3f} um, '
+                   f'{error_rad * 1e3:.4f} mrad')
+        notes = '; '.join(n for n in (message,) + tuple(job.notes) if n)
+        text = summary + (f'; {notes}' if notes else '')
+        self.get_logger().info(f'{job.name}: {text}')
+        if job.goal_handle is None:
+            return
+        result = FollowPath.Result(success=success, x=final[0], y=final[1], psi=final[2],
+                                   error_m=error_m, error_rad=error_rad, message=text)
+        handle = job.goal_handle
+        if handle.is_active:
+            if outcome == 'cancelled' and handle.is_cancel_requested:
+                handle.canceled()
+            elif outcome == 'done' and success:
+                handle.succeed()
+            else:
+                handle.abort()
+        if job.future is not None and not job.future.done():
+            job.future.set_result(result)
+
+    def stop_motors(self):
+        """Command zero speed once (on shutdown)."""
+        self._command.header.stamp = self.get_clock().now().to_msg()
+        self._command.value = np.zeros(3)
+        self._command_pub.publish(self._command)
+
+
+class _StopRequest:
+    """Signal handler that only records the signal; the spin loop polls it."""
+
+    def __init__(self):
+        self.signum = None
+
+    def __call__(self, signum, frame):
+        self.signum = signum
+
+
+def main(args=None):
+    """
+    Run the planner node until SIGINT/SIGTERM; return the exit status.
+
+    On a signal the node commands zero speed once (the driver's watchdog would stop
+    the motors anyway), aborts a running goal, and exits with status 0; invalid
+    parameters at start-up give status 2.
+    """
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    stop = _StopRequest()
+    signal.signal(signal.SIGINT, stop)
+    signal.signal(signal.SIGTERM, stop)
+    node = None
+    executor = None
+    status = 0
+    try:
+        node = PlannerNode()
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        while stop.signum is None:
+            executor.spin_once(timeout_sec=0.1)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except (ValueError, ParameterException) as exc:
+        print(f'{os.path.basename(sys.argv[0] or "planner")}: {exc}', file=sys.stderr,
+              flush=True)
+        status = 2
+    finally:
+        if node is not None:
+            try:
+                node.stop_motors()
+                if node._job is not None:
+                    node._finish(node._job, 'preempted', 'planner shut down')
+            except Exception:  # noqa: BLE001 -- best effort: the context may be gone
+                pass
+        if executor is not None:
+            executor.shutdown()
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return status
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())
