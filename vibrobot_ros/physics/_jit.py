@@ -13,12 +13,25 @@ cache therefore lives in a directory named after a hash of every source file
 of this package (``$VIBROBOT_NUMBA_CACHE_DIR`` or
 ``$XDG_CACHE_HOME/vibrobot_ros/numba-<hash>``): any change to the physics
 gets a fresh cache.
+
+Reference counting.  numba's runtime (NRT) counts references to arrays with
+atomic increments and decrements, and emits them for every array view a
+kernel takes (``ws[0:3]``, ``wk[5, :3]``, a reshape) and for views passed to
+another kernel; across function calls its pruning pass cannot remove them.
+In these small kernels, which work on views of one preallocated workspace,
+those atomic operations took about 60 % of the run time.  The kernels never
+allocate and never return arrays, so ``jit`` compiles them without the NRT
+(numba's ``_nrt=False`` option): views are then plain pointers, and an
+allocation slipped into a kernel fails loudly at compile time.  The two
+entry points that allocate their scratch arrays (``jit_alloc``) keep it.  If
+a numba release drops the option, the kernels are compiled with the NRT as
+before (same results, slower).
 """
 
 import hashlib
 import os
 
-__all__ = ['CACHE_DIR', 'jit', 'JIT_ENABLED']
+__all__ = ['CACHE_DIR', 'jit', 'jit_alloc', 'JIT_ENABLED']
 
 JIT_ENABLED = os.environ.get('VIBROBOT_NO_JIT', '') in ('', '0')
 CACHE_DIR = None
@@ -55,10 +68,22 @@ if JIT_ENABLED:
     except OSError:     # read-only home: compile at every start instead
         _CACHE = False
 
+    try:
+        from numba.core.options import DefaultOptions
+        _NO_NRT = {'_nrt': False} if hasattr(DefaultOptions, '_nrt') else {}
+    except ImportError:  # pragma: no cover - numba internals moved
+        _NO_NRT = {}
+
     def jit(function):
-        """Compile ``function`` with numba (cached, no fastmath: bit-reproducible)."""
+        """Compile a kernel that does not allocate (cached, no fastmath, no NRT)."""
+        return _njit(cache=_CACHE, fastmath=False, nogil=True, **_NO_NRT)(function)
+
+    def jit_alloc(function):
+        """Compile a kernel that allocates arrays (cached, no fastmath, with the NRT)."""
         return _njit(cache=_CACHE, fastmath=False, nogil=True)(function)
 else:
     def jit(function):
         """Return ``function`` unchanged (numba disabled)."""
         return function
+
+    jit_alloc = jit

@@ -30,8 +30,6 @@ coordinates (Fx, Fy, Mz / L) with L the leg radius, for conditioning.
 
 import math
 
-import numpy as np
-
 from ._jit import jit
 from .model import I_LEGS, I_LSCALE
 
@@ -42,7 +40,7 @@ KIND_SMOOTH = -1    # impending motion with all three legs sliding
 # 0, 1, 2: impending pivot about leg A, B, C
 
 _PIVOT_TOL = 1e-12
-GAUGE_WORK = 48     # size of the workspace vector of stick_gauge
+GAUGE_WORK = 48     # size of the workspace vector of stick_gauge (21 + 24 of _leave_kink)
 
 
 @jit
@@ -234,7 +232,15 @@ def _tangential_residual(X, Y, c, Ws, u, g, Hm):
 
 
 @jit
-def _leave_kink(X, Y, c, Ws, j, u):
+def _cross(a, b, out):
+    """Cross product out = a x b of 3-vectors (as np.cross evaluates it)."""
+    out[0] = a[1] * b[2] - a[2] * b[1]
+    out[1] = a[2] * b[0] - a[0] * b[2]
+    out[2] = a[0] * b[1] - a[1] * b[0]
+
+
+@jit
+def _leave_kink(X, Y, c, Ws, j, u, lw):
     """
     Put ``u`` on the descent ray from the kink of leg j, at the ray's minimum.
 
@@ -243,6 +249,7 @@ def _leave_kink(X, Y, c, Ws, j, u):
     gradient g_s is fixed; a tangent step that gives leg j the velocity w
     changes h by (q . w) + c_j |w| to first order, so the steepest descent
     moves leg j along -q / |q|.  h is convex along that ray: minimise it there.
+    lw: scratch space of 24 floats (no allocation in the kernel).
     """
     e0 = Y[j]
     e1 = -X[j]
@@ -250,22 +257,36 @@ def _leave_kink(X, Y, c, Ws, j, u):
     p = e0 * Ws[0] + e1 * Ws[1] + e2 * Ws[2]
     if p == 0.0:
         return
-    uk = np.empty(3)
+    uk = lw[0:3]
+    w = lw[3:6]
+    ax = lw[6:9]
+    b1 = lw[9:12]
+    b2 = lw[12:15]
+    gs = lw[15:18]
+    d = lw[18:21]
+    trial = lw[21:24]
     uk[0] = e0 / p
     uk[1] = e1 / p
     uk[2] = e2 / p
     # tangent basis of the plane
     wn = math.sqrt(Ws[0] ** 2 + Ws[1] ** 2 + Ws[2] ** 2)
-    w = np.empty(3)
     for a in range(3):
         w[a] = Ws[a] / wn
-    ax = np.zeros(3)
-    ax[np.argmin(np.abs(w))] = 1.0
-    b1 = np.cross(w, ax)
-    b1 /= math.sqrt(b1[0] ** 2 + b1[1] ** 2 + b1[2] ** 2)
-    b2 = np.cross(w, b1)
+    amin = 0
+    for a in range(1, 3):
+        if abs(w[a]) < abs(w[amin]):
+            amin = a
+    for a in range(3):
+        ax[a] = 0.0
+    ax[amin] = 1.0
+    _cross(w, ax, b1)
+    bn = math.sqrt(b1[0] ** 2 + b1[1] ** 2 + b1[2] ** 2)
+    for a in range(3):
+        b1[a] /= bn
+    _cross(w, b1, b2)
     # gradient of the two moving legs at the kink
-    gs = np.zeros(3)
+    for a in range(3):
+        gs[a] = 0.0
     for k in range(3):
         if k == j:
             continue
@@ -298,11 +319,9 @@ def _leave_kink(X, Y, c, Ws, j, u):
     wy = -q1 / qn
     z1 = (m11 * wx - m01 * wy) / det
     z2 = (-m10 * wx + m00 * wy) / det
-    d = np.empty(3)
     for a in range(3):
         d[a] = b1[a] * z1 + b2[a] * z2
     # bracket the minimum of the convex h along uk + t d, then golden section
-    trial = np.empty(3)
     scale = math.sqrt(uk[0] ** 2 + uk[1] ** 2 + uk[2] ** 2) / math.sqrt(
         d[0] ** 2 + d[1] ** 2 + d[2] ** 2)
     lo = 0.0
@@ -412,7 +431,7 @@ def stick_gauge(P, W, c, u_warm, u_out, f_out, gw):
             if sp < smin:
                 smin = sp
                 jmin = j
-        _leave_kink(X, Y, c, Ws, jmin, u)
+        _leave_kink(X, Y, c, Ws, jmin, u, gw[21:45])
         h = _smooth_minimum(X, Y, c, Ws, u, g, Hm, trial)
     phi = 1.0 / h
     r0 = Ws[0]

@@ -34,7 +34,7 @@ import math
 
 import numpy as np
 
-from ._jit import jit
+from ._jit import jit, jit_alloc
 from .actuation import motor_loads, planar_wrench
 from .contact import normal_forces
 from .friction import GAUGE_WORK, slip_direction, stick_gauge
@@ -75,6 +75,7 @@ G_LEG, G_STICK, G_REV, G_TIP, G_MOT = 0, 3, 4, 5, 6
 NG = 9
 
 STATUS_OK, STATUS_ZENO, STATUS_NONFINITE = 0, 1, 2
+DERIV_WORK = 21        # scratch floats of _deriv (the tail of the gauge workspace)
 _SEED = 1e-12          # velocity seed after a start from rest, relative to A_VSCALE
 _SEED_MOVING = 1e-8    # seed of a leg that starts while others move, relative to their speed
 _STOP_TOL = 1e-6       # a leg is at rest below this fraction of the step's leg speeds
@@ -307,12 +308,13 @@ def _pivot_rhs(P, j, wz, c, W, fr, sense):
 
 
 @jit
-def _deriv(P, mode, y, ist, inp, dy, s, fz, n, N, c, W, al, fr):
+def _deriv(P, mode, y, ist, inp, dy, s, fz, n, N, c, W, al, fr, tmp):
     """
     Compute loads and friction at the state y; dy receives the world-frame derivative.
 
     fr (6) receives the friction forces on the base (base_link, per leg); in a
-    pivot the entry of the pivot leg is the force it must supply.
+    pivot the entry of the pivot leg is the force it must supply.  tmp: scratch
+    space of DERIV_WORK floats.
     """
     _loads(P, y, ist, inp, s, fz, n, N, c, W, al)
     for i in range(3):
@@ -331,13 +333,16 @@ def _deriv(P, mode, y, ist, inp, dy, s, fz, n, N, c, W, al, fr):
     dy[Y] = y[VY]
     dy[PSI] = y[WZ]
     if mode == SLIDE:
-        u = np.empty(3)
-        du = np.empty(3)
-        Jm = np.empty((3, 3))
+        u = tmp[0:3]
+        du = tmp[3:6]
+        Jm = tmp[6:15].reshape((3, 3))
+        ref0 = tmp[15:21]
+        for k in range(6):
+            ref0[k] = 0.0
         u[0] = cp * y[VX] + sp * y[VY]
         u[1] = -sp * y[VX] + cp * y[VY]
         u[2] = y[WZ]
-        pa, pf = _slide_rhs(P, u, c, W, du, Jm, False, fr, np.zeros(6))
+        pa, pf = _slide_rhs(P, u, c, W, du, Jm, False, fr, ref0)
         # world acceleration = R (body derivative + wz z x v_b)
         abx = du[0] - u[2] * u[1]
         aby = du[1] + u[2] * u[0]
@@ -981,7 +986,8 @@ def _resolve(P, y, ist, inp, aux, t, h, g, ref, ev_t, ev_kind, ev_leg, ev_n, ev_
             aux[A_PIV] = y[X] + cp * xj - sp * yj
             aux[A_PIV + 1] = y[Y] + sp * xj + cp * yj
             _project_pivot(P, PIVOT_A + j, y, aux)
-            _deriv(P, PIVOT_A + j, y, ist, inp, dy, s, fz, n, N, c, W, al, fr)
+            _deriv(P, PIVOT_A + j, y, ist, inp, dy, s, fz, n, N, c, W, al, fr,
+                   gw[GAUGE_WORK - DERIV_WORK:])
             fj = math.sqrt(fr[2 * j] ** 2 + fr[2 * j + 1] ** 2)
             if fj <= c[j]:
                 ist[I_MODE] = PIVOT_A + j
@@ -1506,7 +1512,7 @@ def advance(P, y, ist, aux, inp, t_end, ev_t, ev_kind, ev_leg, ev_n, ev_counts, 
     return STATUS_OK
 
 
-@jit
+@jit_alloc
 def contact_report(P, y, ist, inp, aux, N_out, f_out, sliding):
     """
     Report normal forces, friction forces on the base (base_link) and sliding flags.
@@ -1526,7 +1532,8 @@ def contact_report(P, y, ist, inp, aux, N_out, f_out, sliding):
     f_tmp = np.empty(6)
     gw = np.empty(GAUGE_WORK)
     mode = ist[I_MODE]
-    _deriv(P, mode, y, ist, inp, dy, s, fz, n, N_out, c, W, al, f_out)
+    _deriv(P, mode, y, ist, inp, dy, s, fz, n, N_out, c, W, al, f_out,
+           gw[GAUGE_WORK - DERIV_WORK:])
     phi = -1.0
     for j in range(3):
         sliding[j] = False
@@ -1546,7 +1553,7 @@ def contact_report(P, y, ist, inp, aux, N_out, f_out, sliding):
     return phi
 
 
-@jit
+@jit_alloc
 def advance_sampled(P, y, ist, aux, inp, times, out, ev_t, ev_kind, ev_leg, ev_n, ev_counts,
                     cyc, cyc_n, ws):
     """Advance to times[-1], filling out[k] with the (dense-output) state at times[k]."""
