@@ -146,6 +146,12 @@ def _motor_at(P, y0, ist, inp, tau, th, om, al):
         # inside the step is a smooth zero of omega for the motor-stop guard
         sense = motor_sense(P, t0, w0, V)
         a1 = motor_acceleration_on(P, t0, w0, V, sense)
+        if tau == 0.0:
+            # the state itself (what the RK4 formulas below give for tau = 0)
+            th[i] = t0
+            om[i] = w0
+            al[i] = a1
+            continue
         a2 = motor_acceleration_on(P, t0 + 0.5 * tau * w0, w0 + 0.5 * tau * a1, V, sense)
         a3 = motor_acceleration_on(P, t0 + 0.5 * tau * (w0 + 0.5 * tau * a1),
                                    w0 + 0.5 * tau * a2, V, sense)
