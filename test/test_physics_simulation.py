@@ -621,6 +621,23 @@ ISOLATED = textwrap.dedent("""
 """)
 
 
+def _read_line(stream):
+    """
+    Read one line from a child's pipe without reading ahead.
+
+    communicate() reads the file descriptor directly, so output that a buffered
+    readline() had already pulled into the stream's buffer would be lost (a child
+    that finishes before the parent reads READY).
+    """
+    data = b''
+    while not data.endswith(b'\n'):
+        chunk = os.read(stream.fileno(), 1)
+        if not chunk:
+            break
+        data += chunk
+    return data.decode()
+
+
 def _run_isolated(label, duration, omega=None, voltage=None, phase=(0.0, 0.0, 0.0), dt=2e-5,
                   timeout=10.0, compile_timeout=600.0):
     """
@@ -637,7 +654,7 @@ def _run_isolated(label, duration, omega=None, voltage=None, phase=(0.0, 0.0, 0.
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     try:
         ready, _w, _x = select.select([proc.stdout], [], [], compile_timeout)
-        line = proc.stdout.readline() if ready else ''
+        line = _read_line(proc.stdout) if ready else ''
         if line.strip() != 'READY':
             proc.kill()
             _out, err = proc.communicate()
