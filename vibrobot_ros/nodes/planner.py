@@ -98,6 +98,9 @@ JOINT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=2,
 #: transients) without reaching the target is stopped: something is wrong.
 RUNAWAY_FACTOR, RUNAWAY_MARGIN = 3, 100
 
+#: Largest command latency the stop estimate learns [s].
+MAX_LATENCY_S = 0.2
+
 _SETTING_NAMES = ('speed_margin', 'control_rate_hz', 'goal_tolerance', 'direction_tolerance',
                   'motor_model', 'command_latency_s', 'driver_ramp_rate_v_per_s')
 MOTOR_MODELS = ('dc', 'ideal')
@@ -163,7 +166,8 @@ class PlannerNode(Node):
         stop_speed = STOP_FRACTION * min(omega_sl(self._params.platform, 'translation'),
                                          omega_sl(self._params.platform, 'rotation'))
         self._dc_model = DcStepModel(self._params, self._settings['speed_margin'])
-        self._tail_steps = {}         # primitive name -> expected tail after a stop [steps]
+        self._spin_down_steps = {}    # primitive name -> motion of the spin-down [steps]
+        self._latency = self._settings['command_latency_s']   # learned from the stops [s]
         self._executor = StepExecutor(self._step_of, stop_speed, tail_of=self._tail_of,
                                       on_tail=self._learn_tail)
         self._job = None
@@ -217,10 +221,11 @@ class PlannerNode(Node):
         self.declare_parameter('direction_tolerance', 0.01, double_descriptor(
             'largest angle between a /cmd_step direction and a primitive direction [rad]',
             0.0, 0.5))
-        self.declare_parameter('command_latency_s', 0.005, double_descriptor(
+        self.declare_parameter('command_latency_s', 0.01, double_descriptor(
             "expected delay from a zero command to the motors [s] (DDS, the driver's "
-            'control period); with driver_ramp_rate_v_per_s it sets the first estimate of '
-            'the motion after a stop, which the planner then learns from each stop', 0.0, 1.0))
+            'control period): the first estimate, which the planner then learns from each '
+            'stop; with driver_ramp_rate_v_per_s it predicts the motion after a stop',
+            0.0, MAX_LATENCY_S))
         self.declare_parameter('driver_ramp_rate_v_per_s', 20.0, double_descriptor(
             "the driver's ramp_rate_v_per_s [V/s] (spin-down of the first stop estimate)",
             0.01, 10000.0))
@@ -258,7 +263,9 @@ class PlannerNode(Node):
         if params is not self._params or 'speed_margin' in changes:
             self._dc_model = DcStepModel(params, settings['speed_margin'])
         if params is not self._params or changes:
-            self._tail_steps = {}
+            self._spin_down_steps = {}
+        if 'command_latency_s' in changes:
+            self._latency = settings['command_latency_s']
         self._params = params
         self._settings = settings
         return SetParametersResult(successful=True)
@@ -271,30 +278,37 @@ class PlannerNode(Node):
         return abs(solve_cycle(self._params.platform, omega, primitive.kind).total)
 
     def _tail_of(self, block):
-        """Motion expected after the zero command that ends ``block`` [m or rad]."""
+        """
+        Motion expected after the zero command that ends ``block`` [m or rad].
+
+        Two parts: the spin-down after the driver acts (the physics core, with the
+        driver's ramp; :func:`~vibrobot_ros.analysis.motor_ripple.stop_tail`), and
+        the command latency (DDS, the driver's period), during which the motors keep
+        their speed: latency * omega / (2 pi) more steps.  The latency is learned
+        from every stop and shared by all primitives.
+        """
         key = block.primitive.name
-        if key not in self._tail_steps:
+        if key not in self._spin_down_steps:
             if self._settings['motor_model'] == 'dc':
                 tail = stop_tail(self._params, block.primitive.signs, block.primitive.kind,
-                                 block.omega, self._settings['driver_ramp_rate_v_per_s'],
-                                 self._settings['command_latency_s'])
-                self._tail_steps[key] = tail / max(self._step_of(block.primitive,
-                                                                 block.omega), 1e-300)
-            else:   # ideal speed sources stop at once: only the latency counts
-                self._tail_steps[key] = (self._settings['command_latency_s'] * block.omega
-                                         / (2.0 * math.pi))
-        return self._tail_steps[key] * block.step
+                                 block.omega, self._settings['driver_ramp_rate_v_per_s'], 0.0)
+                self._spin_down_steps[key] = tail / max(
+                    self._step_of(block.primitive, block.omega), 1e-300)
+            else:   # ideal speed sources stop at once
+                self._spin_down_steps[key] = 0.0
+        revs = self._latency * block.omega / (2.0 * math.pi)
+        return (self._spin_down_steps[key] + revs) * block.step
 
     def _learn_tail(self, block, length):
-        """Blend the measured motion after a stop into the estimate for its primitive."""
-        if block.step <= 0.0 or not math.isfinite(length):
+        """Update the latency estimate from the motion measured after a stop."""
+        if block.step <= 0.0 or not math.isfinite(length) or block.omega <= 0.0:
             return
-        key = block.primitive.name
-        measured = length / block.step
-        old = self._tail_steps.get(key, measured)
-        self._tail_steps[key] = 0.5 * old + 0.5 * measured
-        self.get_logger().debug(f'stop tail of {key}: measured {measured:.2f} steps, '
-                                f'estimate {self._tail_steps[key]:.2f}')
+        self._tail_of(block)
+        measured = length / block.step - self._spin_down_steps[block.primitive.name]
+        latency = min(max(measured * 2.0 * math.pi / block.omega, 0.0), MAX_LATENCY_S)
+        self._latency = 0.5 * self._latency + 0.5 * latency
+        self.get_logger().debug(f'stop after {block.primitive.name}: {length / block.step:.2f} '
+                                f'steps; command latency now {self._latency * 1e3:.1f} ms')
 
     # -- inputs ------------------------------------------------------------------------------
     def odom_callback(self, msg):
