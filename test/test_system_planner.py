@@ -178,7 +178,10 @@ def test_follow_path_2mrad_rotation_ends_within_5_percent(graph):
     procs, client, logs = graph
     client.reset()
     start = client.pose()
-    handle = client.send_goal([PathSegment(kind=PathSegment.ROTATE, angle=-2e-3)])
+    # Clockwise as in Sec. 8 (ii), in 0.1 mrad steps (the paper's 0.2 mrad is beyond the
+    # hopping limit): 20 cycles, so that one step is 5 % of the angle.
+    handle = client.send_goal([PathSegment(kind=PathSegment.ROTATE, angle=-2e-3,
+                                           step_size=1e-4)])
     status, result = client.result(handle)
     client.motors_at_rest()
     end = client.pose()
