@@ -1,0 +1,78 @@
+"""
+Bring up the platform: driver + planner + the simulator or the hardware bridge.
+
+For a ROS 2 install with ``launch`` / ``launch_ros`` (a colcon build of this
+package installs this file into ``share/vibrobot_ros/launch``)::
+
+    ros2 launch vibrobot_ros bringup.launch.py                       # simulator
+    ros2 launch vibrobot_ros bringup.launch.py backend:=hardware port:=/dev/ttyACM0
+
+The launch arguments:
+
+- ``backend``: ``sim`` (the ``simulator`` node, default) or ``hardware``
+  (the ``hardware_bridge`` node on the motor board at ``port``); the driver
+  and the planner are the same either way: both backends expose the same
+  topics (``/motors/voltage_command`` in; ``/joint_states``, ``/odom``,
+  ``/tf``, ``/diagnostics`` out).
+- ``port``: the motor board's serial device (hardware only; e.g. the path
+  ``vibrobot board-emulator --link`` prints).
+- ``params_file``: ROS 2 parameter file for every node (default: the
+  installed ``config/platform.yaml``).
+- ``pose_topic``: the external pose sensor's geometry_msgs/PoseStamped topic
+  (hardware only).
+"""
+
+import os
+
+from ament_index_python.packages import get_package_share_directory
+from launch import LaunchDescription
+from launch.actions import DeclareLaunchArgument, OpaqueFunction
+from launch_ros.actions import Node
+
+BACKENDS = ('sim', 'hardware')
+
+
+def _nodes(context):
+    """Return the node actions for the chosen backend (raises for an unknown one)."""
+    backend = context.launch_configurations['backend']
+    if backend not in BACKENDS:
+        raise RuntimeError(f"backend:={backend!r} is not one of {', '.join(BACKENDS)}")
+    params_file = context.launch_configurations['params_file'] or os.path.join(
+        get_package_share_directory('vibrobot_ros'), 'config', 'platform.yaml')
+    nodes = [
+        Node(package='vibrobot_ros', executable='driver', name='driver', output='screen',
+             parameters=[params_file]),
+        Node(package='vibrobot_ros', executable='planner', name='planner', output='screen',
+             parameters=[params_file]),
+    ]
+    if backend == 'sim':
+        nodes.append(Node(package='vibrobot_ros', executable='simulator', name='simulator',
+                          output='screen', parameters=[params_file]))
+    else:
+        nodes.append(Node(
+            package='vibrobot_ros', executable='hardware_bridge', name='hardware_bridge',
+            output='screen',
+            parameters=[params_file, {
+                'port': context.launch_configurations['port'],
+                'pose_topic': context.launch_configurations['pose_topic'],
+            }]))
+    return nodes
+
+
+def generate_launch_description():
+    """Declare the arguments and pick the nodes once they are known."""
+    return LaunchDescription([
+        DeclareLaunchArgument('backend', default_value='sim',
+                              description='sim (simulator node) or hardware (hardware_bridge '
+                                          'node on the motor board)',
+                              choices=list(BACKENDS)),
+        DeclareLaunchArgument('port', default_value='/dev/ttyACM0',
+                              description='serial device of the motor board (backend:=hardware)'),
+        DeclareLaunchArgument('params_file', default_value='',
+                              description='ROS 2 parameter file for all nodes (default: the '
+                                          'installed config/platform.yaml)'),
+        DeclareLaunchArgument('pose_topic', default_value='/pose_sensor/pose',
+                              description='external pose sensor topic, PoseStamped '
+                                          '(backend:=hardware)'),
+        OpaqueFunction(function=_nodes),
+    ])

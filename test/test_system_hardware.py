@@ -1,0 +1,507 @@
+"""
+System test: driver -> hardware bridge -> board emulator, as separate processes over DDS + pty.
+
+The processes are the console scripts a user runs (``vibrobot-driver``,
+``vibrobot-hardware-bridge``, ``vibrobot board-emulator --link``, and the
+simulator for the graph comparison) on this module's ROS_DOMAIN_ID with
+localhost discovery.  The emulator creates a stable symlink to its pty; the
+bridge's ``port`` names the symlink, so a restarted emulator (a new
+``/dev/pts/N``) is found again.  Checks (issue 6):
+
+- an OMEGA command through the driver is tracked on /joint_states to +-1 %
+  (speeds sensed by the board, as /diagnostics says);
+- the external pose sensor's PoseStamped is republished as /odom and /tf;
+- the emulator killed: the bridge reports the error state with 0 V
+  commanded; a new emulator on the same link, injecting corrupted frames,
+  wrong checksums and garbage: the bridge reconnects, rejects and counts
+  them, and tracks the command again;
+- without speed sensing the bridge publishes the Eq. 11 estimate and says so;
+- the simulator and the bridge publish and subscribe the same topics with the
+  same types on the motor/pose side (simulator-only: /leg_forces, /clock;
+  bridge-only: the pose sensor's topic it subscribes);
+- SIGINT: the bridge sends 0 V, disables the board and exits 0; SIGKILL: the
+  board's own watchdog stops the motors;
+- launch/bringup.launch.py is valid Python and names only installed executables.
+"""
+
+import ast
+import math
+import os
+import re
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus  # noqa: I100 -- ROS after rclpy
+from geometry_msgs.msg import PoseStamped
+from nav_msgs.msg import Odometry
+from sensor_msgs.msg import JointState
+from system_client import stamp_s, stop_process, SystemClient
+from tf2_msgs.msg import TFMessage
+from vibrobot_interfaces.msg import MotorCommand
+
+from vibrobot_ros.hardware import protocol as P
+from vibrobot_ros.nodes import hardware_bridge, simulator
+from vibrobot_ros.nodes.common import DEFAULT_QOS
+from vibrobot_ros.params import load_params
+from vibrobot_ros.physics.motor import steady_state_speed
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+BIN = os.path.dirname(sys.executable)
+CONFIG = os.path.join(ROOT, 'config', 'platform.yaml')
+LAUNCH = os.path.join(ROOT, 'launch', 'bringup.launch.py')
+RPM = 2.0 * math.pi / 60.0
+PARAMS = load_params(CONFIG)
+TIMEOUT = 40.0           # s: process start-up on a loaded 2-core machine, discovery
+W = 10218.0 * RPM        # the paper's translation speed (Sec. 7.2)
+DIAG_NAME = 'hardware_bridge: motor board'
+# under load a Python process may stall for a while: generous link timings for the test
+BRIDGE_ARGS = ['-p', 'link_timeout_s:=1.0', '-p', 'board_watchdog_s:=0.5',
+               '-p', 'reconnect_period_s:=0.2']
+
+
+class Client(SystemClient):
+    """Sends /motor_command and a pose; records /joint_states, /diagnostics, /odom, /tf."""
+
+    def __init__(self):
+        super().__init__('hardware_system_test_client')
+        self.pub = self.node.create_publisher(MotorCommand, '/motor_command', DEFAULT_QOS)
+        self.pose_pub = self.node.create_publisher(PoseStamped, '/pose_sensor/pose',
+                                                   DEFAULT_QOS)
+        self.joints, self.diag, self.tf = [], [], []
+        self.node.create_subscription(JointState, '/joint_states', self._joints, DEFAULT_QOS)
+        self.node.create_subscription(DiagnosticArray, '/diagnostics', self._diag, DEFAULT_QOS)
+        self.node.create_subscription(TFMessage, '/tf', self.tf.append, DEFAULT_QOS)
+        self.odom_msgs = []
+        self.node.create_subscription(Odometry, '/odom', self.odom_msgs.append, DEFAULT_QOS)
+
+    def _joints(self, msg):
+        self.joints.append((time.monotonic(), stamp_s(msg.header.stamp), *msg.position,
+                            *msg.velocity))
+
+    def _diag(self, msg):
+        for status in msg.status:
+            if status.name == DIAG_NAME:
+                self.diag.append((status.level, status.message,
+                                  {kv.key: kv.value for kv in status.values}))
+
+    def send_command(self):
+        mode, values = self.command
+        msg = MotorCommand(mode=mode)
+        msg.value = [float(v) for v in values]
+        self.pub.publish(msg)
+
+    def wait(self, seconds):
+        """Spin (re-sending the command) for ``seconds`` of wall time."""
+        end = time.monotonic() + seconds
+        self.spin_until(lambda: time.monotonic() >= end, seconds + 1.0)
+
+    def mean_speeds(self, t0, t1):
+        """Speeds from the unwrapped angles between the stamps t0 and t1 (None if too few)."""
+        rows = np.array([r[1:] for r in self.joints if t0 <= r[1] <= t1])
+        if len(rows) < 2 or rows[-1, 0] - rows[0, 0] < 0.5 * (t1 - t0):
+            return None
+        return (rows[-1, 1:4] - rows[0, 1:4]) / (rows[-1, 0] - rows[0, 0])
+
+    def wait_diag(self, predicate, timeout=TIMEOUT):
+        """Spin until a bridge status satisfies ``predicate(level, message, values)``."""
+        start = len(self.diag)
+        ok = self.spin_until(lambda: any(predicate(*d) for d in self.diag[start:]), timeout)
+        return ok, (self.diag[-1] if self.diag else None)
+
+
+class Rig:
+    """The processes of this module and their logs."""
+
+    def __init__(self, ros_env, log_dir):
+        self.env = ros_env()
+        self.log_dir = log_dir
+        self.link = str(log_dir / 'board')
+        self.procs = {}         # name -> newest process of that name
+        self.started = []       # every process, for the teardown
+        self.logs = {}
+
+    def start(self, name, argv, stdout=None):
+        log = open(self.log_dir / f'{name}.log', 'a')
+        self.logs[name] = log
+        proc = subprocess.Popen(argv, env=self.env, stdout=stdout or log,
+                                stderr=log if stdout else subprocess.STDOUT, text=True)
+        self.procs[name] = proc
+        self.started.append(proc)
+        return proc
+
+    def log(self, name):
+        return (self.log_dir / f'{name}.log').read_text()
+
+    def start_emulator(self, *options):
+        proc = self.start('emulator', [os.path.join(BIN, 'vibrobot'), 'board-emulator',
+                                       '--link', self.link, *options],
+                          stdout=subprocess.PIPE)
+        first = proc.stdout.readline().strip()
+        assert first == self.link, f'first line {first!r}; log:\n{self.log("emulator")}'
+        return proc
+
+    def start_bridge(self, *params):
+        return self.start('bridge', [os.path.join(BIN, 'vibrobot-hardware-bridge'),
+                                     '--ros-args', '--params-file', CONFIG,
+                                     '-p', f'port:={self.link}', *BRIDGE_ARGS, *params])
+
+    def stop_all(self):
+        for proc in self.started:
+            stop_process(proc, timeout=10.0)
+        for log in self.logs.values():
+            log.close()
+
+
+@pytest.fixture(scope='module')
+def rig(ros_env, tmp_path_factory):
+    """Emulator + bridge + driver processes and the test client."""
+    rig = Rig(ros_env, tmp_path_factory.mktemp('hardware'))
+    rig.start_emulator()
+    rig.start_bridge()
+    rig.start('driver', [os.path.join(BIN, 'vibrobot-driver'), '--ros-args',
+                         '--params-file', CONFIG])
+    client = Client()
+    rig.client = client
+    try:
+        ok = client.spin_until(lambda: client.pub.get_subscription_count() > 0
+                               and len(client.joints) > 50 and client.diag, TIMEOUT)
+        assert ok, (f'no discovery; bridge log:\n{rig.log("bridge")}\nemulator log:\n'
+                    f'{rig.log("emulator")}')
+        yield rig
+    finally:
+        client.close()
+        rig.stop_all()
+
+
+# (process, log text) that show a watchdog or a link timeout fired
+STALL_SIGNS = (('bridge', 'no valid command'), ('bridge', 'link failed'),
+               ('driver', 'no valid command'), ('emulator', 'watchdog:'))
+# joint states come every 2 ms; a longer pause is the driver's feedback_timeout_s: it then
+# runs on feed-forward alone (OMEGA only; the stamps are the board's, so the measured
+# speeds are not distorted by a pause)
+MAX_STALL_GAP_S = 0.1
+
+
+def _stalls(rig, since_counts, rows, feedback):
+    """Return the signs that some process of the chain stalled during a window."""
+    signs = [f'{name}: {sign!r}' for name, sign in STALL_SIGNS
+             if rig.log(name).count(sign) > since_counts[name, sign]]
+    if feedback and len(rows) > 1 and np.max(np.diff(rows[:, 0])) > MAX_STALL_GAP_S:
+        signs.append(f'a {np.max(np.diff(rows[:, 0])):.3f} s gap in /joint_states')
+    return signs
+
+
+def _track(rig, target=(-W, 0.0, W), window=1.0, mode=MotorCommand.OMEGA, attempts=5):
+    """
+    Command ``target`` through the driver; return the mean speeds over ``window`` once settled.
+
+    Settled: the mean over the last 0.3 s (joint-state stamps) is within 1 % of the
+    target.  The speeds returned come from the ``window`` after that, fresh data.  An
+    attempt (settling and window) during which a process of the chain visibly stalled
+    (this 2-core machine is shared: a watchdog or a link timeout fired, or /joint_states
+    paused longer than the driver's feedback timeout) is made again, up to ``attempts``
+    times; a window without such a sign counts, whatever it shows.
+    """
+    client = rig.client
+    client.joints.clear()          # samples from now on only
+    client.command = (mode, target)
+    goal = np.array([w if mode == MotorCommand.OMEGA else 0.0 for w in target])
+
+    def settled():
+        if not client.joints or client.joints[-1][1] - client.joints[0][1] < 0.5:
+            return False
+        t1 = client.joints[-1][1]
+        speeds = client.mean_speeds(t1 - 0.3, t1)
+        return speeds is not None and np.all(np.abs(speeds - goal) <= 0.01 * np.abs(goal) + 1.0)
+    stalls = []
+    for _ in range(attempts):
+        counts = {(name, sign): rig.log(name).count(sign) for name, sign in STALL_SIGNS}
+        if mode == MotorCommand.OMEGA:
+            if not client.spin_until(settled, TIMEOUT / 2):
+                signs = _stalls(rig, counts, np.zeros((0, 4)), feedback=False)
+                assert signs, f'never settled: {client.joints[-1:]}'
+                stalls.append((None, signs))
+                continue
+        else:
+            client.wait(1.0)
+        t0 = client.joints[-1][1]
+        assert client.spin_until(lambda: client.joints[-1][1] >= t0 + window, TIMEOUT)
+        rows = np.array([r[1:] for r in client.joints if t0 <= r[1] <= t0 + window])
+        speeds = client.mean_speeds(t0, t0 + window)
+        signs = _stalls(rig, counts, rows, feedback=mode == MotorCommand.OMEGA)
+        if not signs:
+            return speeds
+        stalls.append((speeds, signs))
+    pytest.fail(f'every window had a stalled process: {stalls}')
+
+
+def test_omega_command_is_tracked_through_bridge_and_board(rig):
+    client = rig.client
+    speeds = _track(rig)
+    assert speeds[0] == pytest.approx(-W, rel=0.01)
+    assert speeds[1] == 0.0
+    assert speeds[2] == pytest.approx(W, rel=0.01)
+    level, _, values = client.diag[-1]
+    assert level == DiagnosticStatus.OK and values['state'] == 'active', client.diag[-1]
+    assert values['speed_source'] == 'sensed'
+    assert values['rejected_frames'] == '0' and int(values['reports']) > 100
+    # the voltages the board applies are what Eq. 11 needs for that speed (+- the PI's work)
+    applied = [float(v) for v in values['applied voltages [V]'].split(',')]
+    assert abs(steady_state_speed(PARAMS.motor, applied[2]) - W) < 0.03 * W
+
+
+def test_pose_sensor_is_republished_as_odom_and_tf(rig):
+    client = rig.client
+    n_odom, n_tf = len(client.odom_msgs), len(client.tf)
+    psi = 0.3
+    for k in range(5):
+        msg = PoseStamped()
+        msg.header.frame_id = 'interferometer'
+        msg.header.stamp.sec, msg.header.stamp.nanosec = 100, k * 100_000_000   # 10 Hz
+        msg.pose.position.x, msg.pose.position.y = 0.01 + 1e-4 * k * math.cos(psi), \
+            0.02 + 1e-4 * k * math.sin(psi)
+        msg.pose.orientation.z, msg.pose.orientation.w = math.sin(psi / 2), math.cos(psi / 2)
+        client.pose_pub.publish(msg)
+        client.wait(0.05)
+    assert client.spin_until(lambda: len(client.odom_msgs) >= n_odom + 5, 10.0)
+    odom = client.odom_msgs[-1]
+    assert (odom.header.frame_id, odom.child_frame_id) == ('odom', 'base_link')
+    assert odom.pose.pose.position.x == pytest.approx(0.01 + 4e-4 * math.cos(psi))
+    assert odom.pose.pose.orientation.z == pytest.approx(math.sin(psi / 2))
+    # moving 1e-4 m per 0.1 s along its heading: 1 mm/s forward in base_link
+    assert odom.twist.twist.linear.x == pytest.approx(1e-3, rel=1e-6)
+    assert odom.twist.twist.linear.y == pytest.approx(0.0, abs=1e-9)
+    assert len(client.tf) >= n_tf + 5
+    (tf,) = client.tf[-1].transforms
+    assert (tf.header.frame_id, tf.child_frame_id) == ('odom', 'base_link')
+    assert tf.transform.translation.y == pytest.approx(odom.pose.pose.position.y)
+
+
+def test_emulator_killed_error_state_then_reconnect_with_corrupted_frames(rig):
+    client = rig.client
+    client.command = (MotorCommand.OMEGA, (-W, 0.0, W))
+    client.wait(0.5)
+    emulator = rig.procs['emulator']
+    emulator.kill()                               # the board vanishes: a cable pulled
+    emulator.wait(timeout=10)
+    ok, last = client.wait_diag(lambda level, msg, v: v['state'] == 'error')
+    assert ok, (last, rig.log('bridge')[-3000:])
+    level, message, values = last
+    assert level == DiagnosticStatus.ERROR and 'motors 0 V' in message
+    assert values['commanded voltages [V]'] == '0.0000, 0.0000, 0.0000'
+    assert values['speed_source'] == 'none'
+    client.wait(1.0)                              # still down: retrying, still in error
+    assert client.diag[-1][2]['state'] == 'error'
+    assert rig.procs['bridge'].poll() is None
+
+    # a new board on a new pty behind the same link, corrupting frames on the way
+    rig.start_emulator('--corrupt-every', '25', '--garbage-every', '40', '--drop-every', '60')
+    ok, last = client.wait_diag(lambda level, msg, v: v['state'] == 'active')
+    assert ok, (last, rig.procs['bridge'].poll(), rig.log('bridge')[-3000:],
+                rig.log('emulator')[-2000:])
+    assert int(last[2]['connections']) == 2
+    before = client.diag[-1][2]
+    speeds = _track(rig)
+    assert speeds[0] == pytest.approx(-W, rel=0.01)
+    assert speeds[2] == pytest.approx(W, rel=0.01)
+    after = client.diag[-1][2]
+    assert int(after['crc_errors']) > int(before['crc_errors']) + 20, after
+    assert int(after['rejected_frames']) >= int(after['crc_errors'])
+    assert int(after['discarded_bytes']) > 0
+    assert int(after['sequence_gaps']) > 0
+    assert after['state'] == 'active'
+    assert 'connected to board' in rig.log('bridge')
+    assert 'motor board link failed' in rig.log('bridge')
+
+
+def test_simulator_and_bridge_expose_the_same_motor_and_pose_graph(rig):
+    client = rig.client
+    sim = rig.start('simulator', [os.path.join(BIN, 'vibrobot-simulator'), '--ros-args',
+                                  '--params-file', CONFIG, '-p', 'publish_clock:=true',
+                                  '-p', 'real_time_factor:=1.0'])
+    node = client.node
+
+    def graph(name, kind):
+        try:
+            getter = (node.get_publisher_names_and_types_by_node if kind == 'pub'
+                      else node.get_subscriber_names_and_types_by_node)
+            return {topic: tuple(types) for topic, types in getter(name, '/')}
+        except Exception:  # noqa: BLE001 -- the node is not discovered yet
+            return {}
+    try:
+        assert client.spin_until(lambda: {'/leg_forces', '/clock', '/odom', '/tf'}
+                                 <= set(graph('simulator', 'pub'))
+                                 and '/motors/voltage_command' in graph('simulator', 'sub'),
+                                 TIMEOUT), rig.log('simulator')
+        sim_pub, sim_sub = graph('simulator', 'pub'), graph('simulator', 'sub')
+        hw_pub, hw_sub = graph('hardware_bridge', 'pub'), graph('hardware_bridge', 'sub')
+    finally:
+        rc = stop_process(sim)
+    assert rc == 0, rig.log('simulator')[-3000:]
+    simulator_only = {'/leg_forces', '/clock'}        # physics the hardware cannot measure
+    bridge_only = {'/pose_sensor/pose'}               # the external pose sensor (input)
+    assert simulator_only <= set(sim_pub)
+    assert {k: v for k, v in sim_pub.items() if k not in simulator_only} == hw_pub
+    assert {k: v for k, v in hw_sub.items() if k not in bridge_only} == sim_sub
+    for topic in ('/odom', '/tf', '/joint_states', '/diagnostics'):
+        assert topic in hw_pub, topic
+    assert hw_sub['/motors/voltage_command'] == ('vibrobot_interfaces/msg/MotorCommand',)
+    assert hw_sub['/pose_sensor/pose'] == ('geometry_msgs/msg/PoseStamped',)
+    assert hw_pub['/odom'] == ('nav_msgs/msg/Odometry',)
+    assert hw_pub['/tf'] == ('tf2_msgs/msg/TFMessage',)
+
+
+def test_sigint_sends_zero_volts_and_disables_the_board(rig):
+    _track(rig, window=0.2)
+    bridge = rig.procs['bridge']
+    bridge.send_signal(signal.SIGINT)
+    rc = bridge.wait(timeout=15)
+    log = rig.log('bridge')
+    assert rc == 0, log[-3000:]
+    assert 'Traceback' not in log and 'motors 0 V, board deactivated, port closed' in log
+    # the emulator logged the last frames it received: 0 V via ENABLE 0
+    assert rig.procs['emulator'].poll() is None
+    emulator_log = rig.log('emulator')
+    assert emulator_log.rstrip().endswith('motors disabled (0 V)'), emulator_log[-2000:]
+
+
+def test_board_watchdog_stops_the_motors_when_the_bridge_dies(rig):
+    client = rig.client
+    bridge = rig.start_bridge()
+    ok, last = client.wait_diag(lambda level, msg, v: v['state'] == 'active')
+    assert ok, rig.log('bridge')[-3000:]
+    speeds = _track(rig, window=0.3)
+    assert abs(speeds[2]) > 0.9 * W
+    bridge.kill()                                 # no 0 V on the way out: a crash
+    bridge.wait(timeout=10)
+    # open the port as the board's next host would, without a HELLO: the board keeps
+    # streaming STATE reports, which show the watchdog at work
+    import serial
+    port = serial.Serial(rig.link, timeout=0)
+    decoder = P.FrameDecoder()
+    reports = []
+    try:
+        port.reset_input_buffer()
+        deadline = time.monotonic() + 10.0
+        while time.monotonic() < deadline:
+            for frame in decoder.feed(port.read(4096)):
+                msg = P.decode_message(frame)
+                if isinstance(msg, P.State):
+                    reports.append(msg)
+            if reports and reports[-1].speeds == (0.0, 0.0, 0.0):
+                break
+            time.sleep(0.01)
+    finally:
+        port.close()
+    assert reports, rig.log('emulator')[-2000:]
+    last = reports[-1]
+    assert last.flags & P.FLAG_WATCHDOG
+    assert last.voltages == (0.0, 0.0, 0.0)
+    assert last.speeds == (0.0, 0.0, 0.0)          # coasted down and stopped
+    assert re.search(r'watchdog: no frame from the host for 500 ms: motors 0 V',
+                     rig.log('emulator')), rig.log('emulator')[-2000:]
+
+
+def test_without_speed_sensing_the_bridge_publishes_the_eq11_estimate(rig):
+    client = rig.client
+    stop_process(rig.procs['emulator'])
+    stop_process(rig.procs['bridge'])
+    rig.start_emulator('--no-speed-sensing')
+    rig.start_bridge()
+    ok, last = client.wait_diag(lambda level, msg, v: v['state'] == 'active')
+    assert ok, rig.log('bridge')[-3000:]
+    V = 1.2
+    speeds = _track(rig, (V, 0.0, -V), window=0.4, mode=MotorCommand.VOLTAGE)
+    level, message, values = client.diag[-1]
+    assert values['speed_source'] == 'estimated', values
+    assert 'senses no speeds' in values['speed_source_reason']
+    expected = steady_state_speed(PARAMS.motor, V)
+    assert speeds[0] == pytest.approx(expected, rel=0.01)
+    assert speeds[2] == pytest.approx(-expected, rel=0.01)
+
+
+def test_odometry_from_the_pose_sensor_is_passed_on(rig):
+    client = rig.client
+    bridge = rig.start('bridge_odom', [
+        os.path.join(BIN, 'vibrobot-hardware-bridge'), '--ros-args', '-r', '__node:=bridge_odom',
+        '-p', f'port:={rig.log_dir / "no-board"}', '-p', 'pose_type:=Odometry',
+        '-p', 'pose_topic:=/mocap/odom', '-p', 'publish_tf:=false'])
+    pub = client.node.create_publisher(Odometry, '/mocap/odom', DEFAULT_QOS)
+    assert client.spin_until(lambda: pub.get_subscription_count() > 0, TIMEOUT), \
+        rig.log('bridge_odom')
+    sent = Odometry()
+    sent.header.frame_id, sent.child_frame_id = 'mocap', 'robot'
+    sent.header.stamp.sec = 7
+    sent.pose.pose.position.x, sent.pose.pose.orientation.w = 0.123, 1.0
+    sent.twist.twist.linear.x, sent.twist.twist.angular.z = 4e-3, -0.5
+    n = len(client.odom_msgs)
+
+    def arrived():
+        pub.publish(sent)
+        return any(m.pose.pose.position.x == 0.123 for m in client.odom_msgs[n:])
+    assert client.spin_until(arrived, TIMEOUT)
+    odom = [m for m in client.odom_msgs[n:] if m.pose.pose.position.x == 0.123][0]
+    assert (odom.header.frame_id, odom.child_frame_id) == ('odom', 'base_link')
+    assert odom.header.stamp.sec == 7
+    assert (odom.twist.twist.linear.x, odom.twist.twist.angular.z) == (4e-3, -0.5)
+    # no board on its port: it keeps running, in the error state
+    assert bridge.poll() is None
+    assert stop_process(bridge) == 0
+    assert 'cannot connect to the motor board' in rig.log('bridge_odom')
+
+
+def test_console_scripts_are_installed_for_ros2_run():
+    venv = os.path.dirname(BIN)
+    for name in ('hardware_bridge', 'vibrobot-hardware-bridge'):
+        exe = os.path.join(venv, 'lib', 'vibrobot_ros', name)
+        assert os.access(exe, os.X_OK), f'{exe} missing: run scripts/setup.sh'
+        with open(exe) as f:
+            assert 'vibrobot_ros.nodes.hardware_bridge' in f.read()
+
+
+def test_bridge_refuses_invalid_parameters(ros_env):
+    exe = os.path.join(BIN, 'vibrobot-hardware-bridge')
+    for bad, word in (('speed_source:=guess', 'speed_source'),
+                      ('heartbeat_period_s:=0.5', 'heartbeat_period_s')):
+        result = subprocess.run([exe, '--ros-args', '-p', bad], env=ros_env(),
+                                capture_output=True, text=True, timeout=60)
+        out = result.stdout + result.stderr
+        assert result.returncode == 2, out
+        assert word in out and 'Traceback' not in out, out
+
+
+def test_bridge_rejects_like_the_simulator():
+    assert hardware_bridge.MAX_VOLTAGE_FACTOR == simulator.MAX_VOLTAGE_FACTOR
+
+
+def _console_scripts():
+    tree = ast.parse(open(os.path.join(ROOT, 'setup.py')).read())
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Assign) and any(
+                isinstance(t, ast.Name) and t.id == 'console_scripts' for t in node.targets):
+            return {ast.literal_eval(e).split('=')[0].strip() for e in node.value.elts}
+    raise AssertionError('no console_scripts in setup.py')
+
+
+def test_launch_file_compiles_and_names_installed_executables():
+    source = open(LAUNCH).read()
+    tree = ast.parse(source)
+    compile(source, LAUNCH, 'exec')
+    functions = {n.name for n in tree.body if isinstance(n, ast.FunctionDef)}
+    assert 'generate_launch_description' in functions
+    executables = {kw.value.value for n in ast.walk(tree) if isinstance(n, ast.Call)
+                   for kw in n.keywords
+                   if kw.arg == 'executable' and isinstance(kw.value, ast.Constant)}
+    assert executables == {'driver', 'planner', 'simulator', 'hardware_bridge'}
+    missing = executables - _console_scripts()
+    assert not missing, f'launch file names executables not in setup.py: {missing}'
+    arguments = {n.args[0].value for n in ast.walk(tree) if isinstance(n, ast.Call)
+                 and getattr(n.func, 'id', '') == 'DeclareLaunchArgument'}
+    assert {'backend', 'port', 'params_file'} <= arguments
+    setup = open(os.path.join(ROOT, 'setup.py')).read()
+    assert "'/launch', sorted(glob('launch/*.launch.py'))" in setup

@@ -1,0 +1,477 @@
+"""
+The motor-board serial protocol (version 1): frames, CRC, messages, a streaming decoder.
+
+``docs/hardware_protocol.md`` is the specification a firmware implements; this
+module is its reference implementation, used by the host
+(:mod:`.serial_backend`) and by the board emulator (:mod:`.emulator`).
+
+Frame (all multi-byte fields little-endian)::
+
+    0xA5 0x5A | LEN | VER | TYPE | SEQ | PAYLOAD (LEN bytes) | CRC16 (2 bytes, LE)
+
+``CRC16`` is CRC-16/CCITT-FALSE (polynomial 0x1021, initial value 0xFFFF, no
+reflection, no final XOR; check value 0x29B1 for ``b'123456789'``) over LEN,
+VER, TYPE, SEQ and the payload.  ``SEQ`` counts the frames each side sends
+(modulo 256); the receiver counts gaps.  ``VER`` is the payload layout's
+protocol version; the frame layout itself never changes, and the HELLO /
+HELLO_ACK payloads are the same in every version, so that a host and a board
+can always negotiate.
+
+:class:`FrameDecoder` takes the byte stream in arbitrary chunks, finds frames,
+and after a bad frame (CRC mismatch, length beyond :data:`MAX_PAYLOAD`)
+resumes the search one byte after the rejected sync word, so a good frame
+hidden in garbage is not lost.  It counts accepted frames, rejected frames by
+reason and discarded bytes.  :func:`decode_message` turns a frame into a
+message object and raises :class:`ProtocolError` (with the protocol's error
+code) for an unknown type, a wrong payload length or an unsupported version.
+"""
+
+import binascii
+from dataclasses import dataclass, field
+import math
+import struct
+from typing import NamedTuple, Tuple
+
+__all__ = [
+    'Ack', 'angle_to_counts', 'CAP_CURRENT', 'CAP_POSITION', 'CAP_SPEED', 'ERROR_NAMES',
+    'Enable', 'Error', 'ErrorCode', 'FLAG_CURRENT_VALID', 'FLAG_ENABLED', 'FLAG_FAULT',
+    'FLAG_POSITION_VALID', 'FLAG_SPEED_VALID', 'FLAG_WATCHDOG', 'Frame', 'FrameDecoder',
+    'FrameEncoder', 'Heartbeat', 'Hello', 'HelloAck', 'MAX_PAYLOAD', 'MESSAGES', 'MsgType',
+    'POSITION_COUNTS_PER_TURN', 'PROTOCOL_VERSION', 'PositionUnwrapper', 'ProtocolError',
+    'SUPPORTED_VERSIONS', 'SetVoltages', 'State', 'SYNC', 'crc16_ccitt', 'decode_message',
+    'encode_frame', 'negotiate_version', 'sequence_gap',
+]
+
+#: Start of every frame.
+SYNC = b'\xa5\x5a'
+#: Protocol version this implementation speaks (the newest it knows).
+PROTOCOL_VERSION = 1
+#: Versions this implementation can speak, oldest to newest.
+SUPPORTED_VERSIONS = (1,)
+#: Longest payload a receiver accepts [bytes]; a longer LEN is a rejected frame.
+MAX_PAYLOAD = 128
+#: Bytes of a frame around its payload: sync (2), LEN, VER, TYPE, SEQ, CRC (2).
+OVERHEAD = 8
+#: Motor angle unit on the wire: 1/65536 of a turn, as a wrapping int32.
+POSITION_COUNTS_PER_TURN = 65536
+
+_HEADER = struct.Struct('<BBBB')  # LEN VER TYPE SEQ
+
+
+class MsgType:
+    """Message type codes: host to board 0x01-0x7F, board to host 0x80-0xFF."""
+
+    HELLO = 0x01
+    SET_VOLTAGES = 0x02
+    HEARTBEAT = 0x03
+    ENABLE = 0x04
+    HELLO_ACK = 0x81
+    ACK = 0x83
+    STATE = 0x84
+    ERROR = 0x8F
+
+
+class ErrorCode:
+    """Error codes carried by ERROR frames and ACK status (0 = OK)."""
+
+    OK = 0
+    BAD_CRC = 1
+    BAD_LENGTH = 2
+    UNKNOWN_TYPE = 3
+    UNSUPPORTED_VERSION = 4
+    NOT_CONFIGURED = 5
+    NOT_ENABLED = 6
+    OUT_OF_RANGE = 7
+    WATCHDOG = 8
+    DRIVER_FAULT = 9
+    BAD_PAYLOAD = 10
+
+
+#: Error code -> name (for logs and diagnostics).
+ERROR_NAMES = {v: k for k, v in vars(ErrorCode).items() if not k.startswith('_')}
+
+# HELLO_ACK capability bits
+CAP_SPEED = 0x01
+CAP_POSITION = 0x02
+CAP_CURRENT = 0x04
+
+# STATE flag bits
+FLAG_SPEED_VALID = 0x01
+FLAG_POSITION_VALID = 0x02
+FLAG_CURRENT_VALID = 0x04
+FLAG_ENABLED = 0x08
+FLAG_WATCHDOG = 0x10
+FLAG_FAULT = 0x20
+
+
+def crc16_ccitt(data, crc=0xFFFF):
+    """Return the CRC-16/CCITT-FALSE of ``data`` (0x1021, init 0xFFFF; '123456789' -> 0x29B1)."""
+    return binascii.crc_hqx(bytes(data), crc)
+
+
+def encode_frame(msg_type, payload, seq, version=PROTOCOL_VERSION):
+    """Return the bytes of one frame (see the module docstring)."""
+    payload = bytes(payload)
+    if len(payload) > MAX_PAYLOAD:
+        raise ValueError(f'payload of {len(payload)} bytes exceeds MAX_PAYLOAD = {MAX_PAYLOAD}')
+    body = _HEADER.pack(len(payload), version & 0xFF, msg_type & 0xFF, seq & 0xFF) + payload
+    return SYNC + body + struct.pack('<H', crc16_ccitt(body))
+
+
+def sequence_gap(previous, seq):
+    """Return how many frames were lost between sequence numbers ``previous`` and ``seq``."""
+    return (seq - previous - 1) & 0xFF
+
+
+def negotiate_version(host_min, host_max, board_versions=SUPPORTED_VERSIONS):
+    """Return the newest version both sides speak, or None if there is none."""
+    common = [v for v in board_versions if host_min <= v <= host_max]
+    return max(common) if common else None
+
+
+class ProtocolError(ValueError):
+    """A frame that does not hold a valid message; ``code`` is its :class:`ErrorCode`."""
+
+    def __init__(self, code, message):
+        super().__init__(message)
+        self.code = code
+
+
+class Frame(NamedTuple):
+    """One decoded frame: header fields and the raw payload."""
+
+    version: int
+    type: int
+    seq: int
+    payload: bytes
+
+
+@dataclass
+class FrameDecoder:
+    """
+    Streaming frame decoder: ``feed(bytes)`` returns the complete, valid frames.
+
+    Counters: ``frames`` accepted, ``crc_errors`` and ``length_errors``
+    (rejected frames), ``discarded_bytes`` (bytes skipped while searching for
+    a sync word, including those of rejected frames' sync words).
+    """
+
+    max_payload: int = MAX_PAYLOAD
+    frames: int = 0
+    crc_errors: int = 0
+    length_errors: int = 0
+    discarded_bytes: int = 0
+    _buf: bytearray = field(default_factory=bytearray, repr=False)
+
+    @property
+    def rejected(self):
+        """Frames rejected so far (bad CRC or length)."""
+        return self.crc_errors + self.length_errors
+
+    def reset(self):
+        """Drop buffered bytes (e.g. after reopening the port); counters are kept."""
+        self._buf.clear()
+
+    def _discard(self, n):
+        del self._buf[:n]
+        self.discarded_bytes += n
+
+    def feed(self, data):
+        """Append ``data`` and return the list of frames completed by it."""
+        buf = self._buf
+        buf += data
+        out = []
+        while True:
+            i = buf.find(SYNC)
+            if i < 0:
+                keep = 1 if buf[-1:] == SYNC[:1] else 0  # may be the first half of a sync
+                self._discard(len(buf) - keep)
+                break
+            if i:
+                self._discard(i)
+            if len(buf) < 6:
+                break
+            length = buf[2]
+            if length > self.max_payload:
+                self.length_errors += 1
+                self._discard(1)  # resume the search inside the rejected frame
+                continue
+            end = 6 + length
+            if len(buf) < end + 2:
+                break
+            crc = buf[end] | (buf[end + 1] << 8)
+            if crc != crc16_ccitt(buf[2:end]):
+                self.crc_errors += 1
+                self._discard(1)
+                continue
+            out.append(Frame(buf[3], buf[4], buf[5], bytes(buf[6:end])))
+            del buf[:end + 2]
+            self.frames += 1
+        return out
+
+
+class FrameEncoder:
+    """Encoder that numbers the frames it sends (SEQ 0, 1, ..., 255, 0, ...)."""
+
+    def __init__(self, version=PROTOCOL_VERSION):
+        self.version = version
+        self.seq = 0
+        self.frames = 0
+
+    def encode(self, message):
+        """Return the frame bytes of ``message`` (an object of :data:`MESSAGES`)."""
+        data = encode_frame(message.TYPE, message.pack(), self.seq, self.version)
+        self.seq = (self.seq + 1) & 0xFF
+        self.frames += 1
+        return data
+
+
+# -- messages ------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class Hello:
+    """HELLO (host -> board): version range, requested report period and watchdog."""
+
+    TYPE = MsgType.HELLO
+    FORMAT = struct.Struct('<BBHH')
+    min_version: int = SUPPORTED_VERSIONS[0]
+    max_version: int = PROTOCOL_VERSION
+    report_period_us: int = 0   # 0: the board's default
+    watchdog_ms: int = 0        # 0: the board's default
+
+    def pack(self):
+        """Return the payload bytes."""
+        return self.FORMAT.pack(self.min_version, self.max_version, self.report_period_us,
+                                self.watchdog_ms)
+
+    @classmethod
+    def unpack(cls, payload):
+        """Build the message from a payload."""
+        return cls(*cls.FORMAT.unpack(payload))
+
+
+@dataclass(frozen=True)
+class HelloAck:
+    """HELLO_ACK (board -> host): chosen version, board description and settings."""
+
+    TYPE = MsgType.HELLO_ACK
+    FORMAT = struct.Struct('<BBBBHHf8s')
+    version: int
+    n_motors: int
+    capabilities: int
+    report_period_us: int
+    watchdog_ms: int
+    v_max: float
+    board_id: str
+
+    def pack(self):
+        """Return the payload bytes."""
+        return self.FORMAT.pack(self.version, self.n_motors, self.capabilities, 0,
+                                self.report_period_us, self.watchdog_ms, self.v_max,
+                                self.board_id.encode('ascii', 'replace')[:8])
+
+    @classmethod
+    def unpack(cls, payload):
+        """Build the message from a payload."""
+        ver, n, caps, _, period, wd, vmax, ident = cls.FORMAT.unpack(payload)
+        return cls(ver, n, caps, period, wd, vmax,
+                   ident.rstrip(b'\0').decode('ascii', 'replace'))
+
+
+@dataclass(frozen=True)
+class SetVoltages:
+    """SET_VOLTAGES (host -> board): armature voltages of motors D, E, F [V]."""
+
+    TYPE = MsgType.SET_VOLTAGES
+    FORMAT = struct.Struct('<3f')
+    volts: Tuple[float, float, float]
+
+    def pack(self):
+        """Return the payload bytes."""
+        return self.FORMAT.pack(*(float(v) for v in self.volts))
+
+    @classmethod
+    def unpack(cls, payload):
+        """Build the message from a payload."""
+        return cls(tuple(cls.FORMAT.unpack(payload)))
+
+
+@dataclass(frozen=True)
+class Heartbeat:
+    """HEARTBEAT (host -> board): keeps the board's watchdog fed; answered with ACK."""
+
+    TYPE = MsgType.HEARTBEAT
+    FORMAT = struct.Struct('<I')
+    host_time_ms: int = 0
+
+    def pack(self):
+        """Return the payload bytes."""
+        return self.FORMAT.pack(self.host_time_ms & 0xFFFFFFFF)
+
+    @classmethod
+    def unpack(cls, payload):
+        """Build the message from a payload."""
+        return cls(*cls.FORMAT.unpack(payload))
+
+
+@dataclass(frozen=True)
+class Enable:
+    """ENABLE (host -> board): 1 enables the H-bridges, 0 disables them (0 V)."""
+
+    TYPE = MsgType.ENABLE
+    FORMAT = struct.Struct('<B')
+    enable: bool
+
+    def pack(self):
+        """Return the payload bytes."""
+        return self.FORMAT.pack(1 if self.enable else 0)
+
+    @classmethod
+    def unpack(cls, payload):
+        """Build the message from a payload."""
+        (value,) = cls.FORMAT.unpack(payload)
+        if value not in (0, 1):
+            raise ProtocolError(ErrorCode.OUT_OF_RANGE, f'ENABLE value {value} is not 0 or 1')
+        return cls(bool(value))
+
+
+@dataclass(frozen=True)
+class Ack:
+    """ACK (board -> host): the type and SEQ of the acknowledged frame and a status code."""
+
+    TYPE = MsgType.ACK
+    FORMAT = struct.Struct('<BBB')
+    acked_type: int
+    acked_seq: int
+    status: int = ErrorCode.OK
+
+    def pack(self):
+        """Return the payload bytes."""
+        return self.FORMAT.pack(self.acked_type, self.acked_seq, self.status)
+
+    @classmethod
+    def unpack(cls, payload):
+        """Build the message from a payload."""
+        return cls(*cls.FORMAT.unpack(payload))
+
+
+@dataclass(frozen=True)
+class State:
+    """
+    STATE (board -> host), every report period: applied voltages and what is sensed.
+
+    ``positions`` are raw int32 counts of 1/65536 turn (wrapping; see
+    :class:`PositionUnwrapper`); fields whose flag is clear are NaN / 0.
+    """
+
+    TYPE = MsgType.STATE
+    FORMAT = struct.Struct('<IBBH' + 'fiff' * 3)
+    board_time_us: int
+    flags: int
+    last_host_seq: int
+    board_rx_errors: int
+    voltages: Tuple[float, float, float]
+    positions: Tuple[int, int, int]
+    speeds: Tuple[float, float, float]
+    currents: Tuple[float, float, float]
+
+    def pack(self):
+        """Return the payload bytes."""
+        values = []
+        for i in range(3):
+            values += [float(self.voltages[i]), int(self.positions[i]),
+                       float(self.speeds[i]), float(self.currents[i])]
+        return self.FORMAT.pack(self.board_time_us & 0xFFFFFFFF, self.flags,
+                                self.last_host_seq & 0xFF, min(self.board_rx_errors, 0xFFFF),
+                                *values)
+
+    @classmethod
+    def unpack(cls, payload):
+        """Build the message from a payload."""
+        t, flags, seq, errors, *v = cls.FORMAT.unpack(payload)
+        return cls(t, flags, seq, errors, tuple(v[0::4]), tuple(v[1::4]), tuple(v[2::4]),
+                   tuple(v[3::4]))
+
+
+@dataclass(frozen=True)
+class Error:
+    """ERROR (board -> host): an error code, the offending frame's type and SEQ, a detail."""
+
+    TYPE = MsgType.ERROR
+    FORMAT = struct.Struct('<BBBxI')
+    code: int
+    offending_type: int = 0
+    offending_seq: int = 0
+    detail: int = 0
+
+    def pack(self):
+        """Return the payload bytes."""
+        return self.FORMAT.pack(self.code, self.offending_type, self.offending_seq,
+                                self.detail & 0xFFFFFFFF)
+
+    @classmethod
+    def unpack(cls, payload):
+        """Build the message from a payload."""
+        return cls(*cls.FORMAT.unpack(payload))
+
+    @property
+    def name(self):
+        """Name of the error code."""
+        return ERROR_NAMES.get(self.code, f'code {self.code}')
+
+
+#: Type code -> message class.
+MESSAGES = {cls.TYPE: cls for cls in (Hello, HelloAck, SetVoltages, Heartbeat, Enable, Ack,
+                                      State, Error)}
+
+
+def decode_message(frame, versions=SUPPORTED_VERSIONS):
+    """
+    Return the message object of ``frame``; raise :class:`ProtocolError` if it holds none.
+
+    HELLO and HELLO_ACK are accepted with any version byte (their layout is
+    the same in every version); other frames must carry a version of
+    ``versions`` (the negotiated one, after the handshake).
+    """
+    cls = MESSAGES.get(frame.type)
+    if cls is None:
+        raise ProtocolError(ErrorCode.UNKNOWN_TYPE, f'unknown message type 0x{frame.type:02X}')
+    if frame.type not in (MsgType.HELLO, MsgType.HELLO_ACK) and frame.version not in versions:
+        raise ProtocolError(ErrorCode.UNSUPPORTED_VERSION,
+                            f'{cls.__name__} frame of protocol version {frame.version}, '
+                            f'expected {"/".join(str(v) for v in versions)}')
+    if len(frame.payload) != cls.FORMAT.size:
+        raise ProtocolError(ErrorCode.BAD_PAYLOAD,
+                            f'{cls.__name__} payload of {len(frame.payload)} bytes, expected '
+                            f'{cls.FORMAT.size}')
+    return cls.unpack(frame.payload)
+
+
+class PositionUnwrapper:
+    """Turn the wrapping int32 position counts of one motor into a continuous angle [rad]."""
+
+    def __init__(self):
+        self._last = None
+        self._turns = 0.0   # accumulated counts (float: exact up to 2^53)
+
+    def reset(self):
+        """Forget the history (the next sample starts at its own raw angle)."""
+        self._last = None
+        self._turns = 0.0
+
+    def update(self, raw):
+        """Return the unwrapped angle [rad] after the raw count ``raw``."""
+        raw = int(raw)
+        if self._last is None:
+            self._turns = float(raw)
+        else:
+            delta = ((raw - self._last + 2 ** 31) % 2 ** 32) - 2 ** 31
+            self._turns += delta
+        self._last = raw
+        return self._turns * (2.0 * math.pi / POSITION_COUNTS_PER_TURN)
+
+
+def angle_to_counts(theta):
+    """Return the wrapping int32 wire count of the angle ``theta`` [rad]."""
+    counts = int(math.floor(theta / (2.0 * math.pi) * POSITION_COUNTS_PER_TURN + 0.5))
+    return ((counts + 2 ** 31) % 2 ** 32) - 2 ** 31
