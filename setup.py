@@ -11,7 +11,7 @@ package_name = 'vibrobot_ros'
 # <prefix>/lib/vibrobot_ros/ (setup.cfg, scripts/setup.sh) so `ros2 run` finds it.
 console_scripts = [
     'vibrobot = vibrobot_ros.cli:main',
-    # --- ROS 2 node entry points: uncomment each one once its module exists. ---
+    # --- ROS 2 node entry points ---
     # Node name = executable name (`ros2 run vibrobot_ros simulator`); the
     # 'vibrobot-*' aliases are the same nodes for a plain pip install.
     'simulator = vibrobot_ros.nodes.simulator:main',

@@ -76,6 +76,8 @@ ROS_BUILD=(  # for msg_defs/ (rosidl_generate_interfaces with plain CMake)
 )
 PY_DEPS=(
     numpy scipy pyyaml numba matplotlib
+    mcap                        # rosbag2 MCAP recordings (vibrobot record/plot)
+    pyserial                    # hardware bridge: serial port to the motor board
     pytest hypothesis flake8 flake8-quotes flake8-import-order pydocstyle
     'setuptools>=64' wheel      # editable install without build isolation
 )

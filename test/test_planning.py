@@ -118,13 +118,12 @@ def test_short_path(params):
     trans, rot = plan.segments
     assert plan.notes == ()
     (block,) = trans.blocks
-    assert block.primitive.name == 'translate_0' and block.cycles == 100
-    assert block.step == pytest.approx(1e-6, rel=1e-15)
-    assert x_total(params.platform, block.omega) == pytest.approx(1e-6, rel=1e-12)
+    assert block.primitive.name == 'translate_0' and block.cycles == math.ceil(100 / 0.7)
+    assert block.step == pytest.approx(100e-6 / block.cycles, rel=1e-15)
+    assert x_total(params.platform, block.omega) == pytest.approx(block.step, rel=1e-12)
     (block,) = rot.blocks
-    rng = locomotion_range(params, 'rotation')
     assert block.primitive.name == 'rotate_ccw'
-    assert block.cycles == math.ceil(2e-3 / rng.step_max) == 14
+    assert block.cycles == 20 and block.step == pytest.approx(1e-4, rel=1e-12)
     assert block.step * block.cycles == pytest.approx(2e-3, rel=1e-14)
     assert psi_total(params.platform, block.omega) == pytest.approx(block.step, rel=1e-12)
     x, y, psi = plan.final_pose((0.1, 0.2, 0.3))

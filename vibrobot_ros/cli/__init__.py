@@ -19,6 +19,13 @@ __all__ = ['main', 'SUBCOMMANDS']
 SUBCOMMANDS = {
     'analyze': 'analyze',
     'simulate': 'simulate',
+    'inverse': 'inverse',
+    'board-emulator': 'board_emulator',
+    'record': 'record',
+    'plot': 'plot',
+    'reproduce': 'reproduce',
+    'demo': 'demo',
+    'bringup': 'bringup',
 }
 
 

@@ -1,0 +1,103 @@
+"""
+``vibrobot bringup``: the suite with the simulator or the hardware bridge, one argument apart.
+
+Started as a user would, on this module's ROS_DOMAIN_ID: with ``--backend sim``
+the simulator, driver and planner come up (the planner's /follow_path action and
+the simulator's /odom are on the graph); with ``--backend hardware`` the bridge
+takes the simulator's place on a board emulator's pty; SIGINT stops every node
+with status 0; a missing ``--port`` is refused.
+"""
+
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+import rclpy
+from rclpy.action import ActionClient
+
+from sensor_msgs.msg import JointState  # noqa: I100 -- ROS messages after rclpy
+from vibrobot_interfaces.action import FollowPath
+
+VIBROBOT = os.path.join(os.path.dirname(sys.executable), 'vibrobot')
+
+
+def _wait_graph(nodes, topic, timeout=60.0):
+    """Wait until the named nodes are up and ``topic`` delivers a message."""
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    node = rclpy.create_node('bringup_test_client', context=context)
+    got = []
+    node.create_subscription(JointState, topic, got.append, 10)
+    action = ActionClient(node, FollowPath, '/follow_path')
+    executor = rclpy.executors.SingleThreadedExecutor(context=context)
+    executor.add_node(node)
+    try:
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.1)
+            names = set(node.get_node_names())
+            if nodes <= names and got and action.server_is_ready():
+                return names
+        raise AssertionError(f'graph incomplete: nodes {node.get_node_names()}, '
+                             f'{topic}: {len(got)} messages')
+    finally:
+        executor.shutdown()
+        node.destroy_node()
+        rclpy.try_shutdown(context=context)
+
+
+def _stop(proc):
+    proc.send_signal(signal.SIGINT)
+    out, _ = proc.communicate(timeout=60)
+    return proc.returncode, out
+
+
+def test_bringup_sim_starts_the_suite_and_stops_it(ros_env, tmp_path):
+    proc = subprocess.Popen([VIBROBOT, 'bringup', '--backend', 'sim', '--log-dir',
+                             str(tmp_path)], env=ros_env(), stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True)
+    try:
+        names = _wait_graph({'simulator', 'driver', 'planner'}, '/joint_states')
+        assert 'hardware_bridge' not in names
+    finally:
+        code, out = _stop(proc)
+    assert code == 0, out
+    assert 'simulator 0' in out and 'driver 0' in out and 'planner 0' in out
+
+
+def test_bringup_hardware_swaps_in_the_bridge(ros_env, tmp_path):
+    link = str(tmp_path / 'board')
+    board = subprocess.Popen([VIBROBOT, 'board-emulator', '--link', link], env=ros_env(),
+                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        assert board.stdout.readline().strip() == link
+        proc = subprocess.Popen([VIBROBOT, 'bringup', '--backend', 'hardware', '--port', link,
+                                 '--log-dir', str(tmp_path / 'logs')], env=ros_env(),
+                                stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+        try:
+            names = _wait_graph({'hardware_bridge', 'driver', 'planner'}, '/joint_states')
+            assert 'simulator' not in names
+        finally:
+            code, out = _stop(proc)
+        assert code == 0, out
+        assert 'hardware_bridge 0' in out
+    finally:
+        board.send_signal(signal.SIGINT)
+        board.wait(timeout=20)
+
+
+def test_bringup_hardware_needs_a_port(ros_env, tmp_path):
+    proc = subprocess.run([VIBROBOT, 'bringup', '--backend', 'hardware', '--log-dir',
+                           str(tmp_path)], env=ros_env(), capture_output=True, text=True,
+                          timeout=60)
+    assert proc.returncode == 2 and '--port' in proc.stderr
+
+
+@pytest.mark.parametrize('backend', ['moon'])
+def test_bringup_unknown_backend_is_refused(ros_env, backend):
+    proc = subprocess.run([VIBROBOT, 'bringup', '--backend', backend], env=ros_env(),
+                          capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 2 and 'invalid choice' in proc.stderr
