@@ -27,7 +27,8 @@
   <exec_depend>python3-numba</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
   <exec_depend>python3-serial</exec_depend>
-  <exec_depend>python3-mcap-pip</exec_depend>
+  <!-- Also from pip (no rosdep key): mcap (recording, vibrobot record/plot/demo) and, for
+       the tests, rosbags: `pip install mcap rosbags` (README, colcon section). -->
 
   <test_depend>ament_flake8</test_depend>
   <test_depend>ament_pep257</test_depend>

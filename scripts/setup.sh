@@ -79,6 +79,7 @@ PY_DEPS=(
     mcap                        # rosbag2 MCAP recordings (vibrobot record/plot)
     pyserial                    # hardware bridge: serial port to the motor board
     pytest hypothesis flake8 flake8-quotes flake8-import-order pydocstyle
+    rosbags                     # tests only: an independent rosbag2 reader opens our bags
     'setuptools>=64' wheel      # editable install without build isolation
 )
 REQS=("${ROS_RUNTIME[@]}" "${ROS_BUILD[@]}" "${PY_DEPS[@]}")

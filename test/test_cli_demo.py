@@ -150,3 +150,36 @@ def test_demo_interrupted_leaves_a_finalized_recording(ros_env, tmp_path):
     topics, summary = _read(out / 'recording')
     assert summary is not None and '/odom' in topics and len(topics['/odom']) > 100
     assert (out / 'summary.json').exists()
+
+
+def test_demo_recording_opens_with_rosbags(demo_run):
+    # rosbags: an independent, pure-Python rosbag2 reader (what users' tools build on).
+    from rosbags.rosbag2 import Reader
+    from rosbags.typesys import get_types_from_msg, get_typestore, Stores
+    proc, out, _ = demo_run
+    topics, _ = _read(out / 'recording')
+    store = get_typestore(Stores.ROS2_KILTED)
+    with Reader(out / 'recording') as reader:
+        counts = {c.topic: c.msgcount for c in reader.connections}
+        for topic in TOPICS:
+            assert counts[topic] == len(topics[topic])
+        (legs,) = [c for c in reader.connections if c.topic == '/leg_forces']
+        assert legs.msgtype == 'vibrobot_interfaces/msg/LegForces'
+        assert legs.digest.startswith('RIHS01_')
+        # Our own type: rosbags learns it from the definition stored in the bag.
+        head, *deps = legs.msgdef.data.split('=' * 80 + '\nMSG: ')
+        types = get_types_from_msg(head, legs.msgtype)
+        for block in deps:
+            name, text = block.split('\n', 1)
+            types.update(get_types_from_msg(text, name))
+        store.register(types)
+        for connection, _, raw in reader.messages(connections=[legs]):
+            msg = store.deserialize_cdr(raw, connection.msgtype)
+            assert len(msg.normal) == 3 and msg.normal.sum() > 0.0
+            break
+        (odom,) = [c for c in reader.connections if c.topic == '/odom']
+        last = None
+        for connection, _, raw in reader.messages(connections=[odom]):
+            last = store.deserialize_cdr(raw, connection.msgtype)
+    final = json.loads((out / 'summary.json').read_text())['final_pose']
+    assert last.pose.pose.position.x == pytest.approx(final['x_m'], abs=1e-12)

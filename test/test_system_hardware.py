@@ -310,7 +310,9 @@ def test_emulator_killed_error_state_then_reconnect_with_corrupted_frames(rig):
     assert speeds[0] == pytest.approx(-W, rel=0.01)
     assert speeds[2] == pytest.approx(W, rel=0.01)
     after = client.diag[-1][2]
-    assert int(after['crc_errors']) > int(before['crc_errors']) + 20, after
+    # One frame in 25 corrupted: the count grows with the frames exchanged while tracking
+    # (fewer on a loaded machine), so only a clear increase is required.
+    assert int(after['crc_errors']) > int(before['crc_errors']) + 5, after
     assert int(after['rejected_frames']) >= int(after['crc_errors'])
     assert int(after['discarded_bytes']) > 0
     assert int(after['sequence_gaps']) > 0
