@@ -13,18 +13,25 @@ Utilities shared by the vibrobot_ros nodes (rclpy adapters over the core).
 """
 
 import math
+import os
+import signal
+import sys
 
 from builtin_interfaces.msg import Time
 import numpy as np
 from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, ParameterType
+import rclpy
+from rclpy.exceptions import ParameterException
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.signals import SignalHandlerOptions
 
 from ..params import load_params, PARAMETER_SCHEMA, params_from_mapping
 
 __all__ = [
     'DEFAULT_QOS', 'MOTOR_NAMES', 'RANGE_HIGH_FINITE', 'check_platform_update',
     'declare_platform_parameters', 'double_descriptor', 'params_from_node',
-    'stamp_from_seconds', 'validate_motor_command',
+    'run_until_signal', 'stamp_from_seconds', 'StopRequest', 'validate_motor_command',
 ]
 
 #: Joint / motor names in the order of MotorCommand.value (D, E, F).
@@ -167,3 +174,65 @@ def stamp_from_seconds(seconds):
     """Return a ``builtin_interfaces/Time`` for ``seconds`` >= 0 (nanosecond resolution)."""
     ns = int(round(seconds * 1e9))
     return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+
+
+class StopRequest:
+    """
+    Signal handler that only records the signal; the spin loop polls it.
+
+    A handler that raises KeyboardInterrupt is not safe here: the exception is
+    raised in whatever Python code runs when the signal arrives, and C code
+    that calls back into Python (rclpy building a message while it
+    deserializes one) turns it into an ordinary error, so the node would
+    keep running.
+    """
+
+    def __init__(self):
+        self.signum = None
+
+    def __call__(self, signum, frame):
+        self.signum = signum
+
+
+def run_until_signal(make_node, name, on_stop=None, args=None):
+    """
+    Run the node ``make_node()`` builds until SIGINT/SIGTERM; return the exit status.
+
+    rclpy's own signal handler would shut the context down before a node could
+    send its last command, so rclpy installs none: SIGINT and SIGTERM set a
+    flag that the spin loop checks at least every 0.1 s; then ``on_stop(node)``
+    runs (best effort: e.g. 0 V to the motors), the node is destroyed and rclpy
+    shuts down.  Exit status 0, or 2 with a one-line message for invalid
+    parameters at start-up (``name`` names the program in it).
+    """
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    stop = StopRequest()
+    signal.signal(signal.SIGINT, stop)
+    signal.signal(signal.SIGTERM, stop)
+    node = None
+    executor = None
+    status = 0
+    try:
+        node = make_node()
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        while stop.signum is None:
+            executor.spin_once(timeout_sec=0.1)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except (ValueError, ParameterException) as exc:  # invalid parameters at start-up
+        print(f'{os.path.basename(sys.argv[0] or name)}: invalid parameters: {exc}',
+              file=sys.stderr, flush=True)
+        status = 2
+    finally:
+        if node is not None and on_stop is not None:
+            try:
+                on_stop(node)
+            except Exception:  # noqa: BLE001 -- best effort: the context may be gone
+                pass
+        if executor is not None:
+            executor.shutdown()
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return status

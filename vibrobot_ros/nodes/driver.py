@@ -46,28 +46,22 @@ before it exits (status 0; see :func:`main`).
 
 from dataclasses import dataclass
 import math
-import os
-import signal
 import sys
 import time
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 import numpy as np
 from rcl_interfaces.msg import SetParametersResult
-import rclpy
 from rclpy.duration import Duration
-from rclpy.exceptions import ParameterException
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import qos_profile_sensor_data
 from rclpy.serialization import deserialize_message, serialize_message
-from rclpy.signals import SignalHandlerOptions
 from sensor_msgs.msg import JointState
 from vibrobot_interfaces.msg import MotorCommand
 
 from .common import (
     check_platform_update, declare_platform_parameters, DEFAULT_QOS, double_descriptor,
-    MOTOR_NAMES, validate_motor_command,
+    MOTOR_NAMES, run_until_signal, validate_motor_command,
 )
 from ..analysis.critical_speeds import RPM
 from ..control.motor_controller import ControllerConfig, MotorController
@@ -495,65 +489,16 @@ class DriverNode(Node):
         self._output_pub.wait_for_all_acked(Duration(seconds=wait_s))
 
 
-class _StopRequest:
-    """
-    Signal handler that only records the signal; the spin loop polls it.
-
-    A handler that raises KeyboardInterrupt is not safe here: the exception is
-    raised in whatever Python code runs when the signal arrives, and C code
-    that calls back into Python (rclpy building a message while it
-    deserializes one) turns it into an ordinary error, so the node would
-    keep running.
-    """
-
-    def __init__(self):
-        self.signum = None
-
-    def __call__(self, signum, frame):
-        self.signum = signum
-
-
 def main(args=None):
     """
     Run the driver node until SIGINT/SIGTERM; return the exit status.
 
-    rclpy's own signal handler would shut the context down before a last 0 V
-    command could go out, so rclpy installs none here: SIGINT and SIGTERM set
-    a flag that the spin loop checks at least every 0.1 s; the node then
-    publishes 0 V once, is destroyed, and rclpy shuts down.  Exit status 0,
-    or 2 for invalid parameters at start-up.
+    On the signal the node publishes 0 V once (waiting briefly for the acks), is
+    destroyed, and rclpy shuts down (:func:`~.common.run_until_signal`).  Exit
+    status 0, or 2 for invalid parameters at start-up.
     """
-    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    stop = _StopRequest()
-    signal.signal(signal.SIGINT, stop)
-    signal.signal(signal.SIGTERM, stop)
-    node = None
-    executor = None
-    status = 0
-    try:
-        node = DriverNode()
-        executor = SingleThreadedExecutor()
-        executor.add_node(node)
-        while stop.signum is None:
-            executor.spin_once(timeout_sec=0.1)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except (ValueError, ParameterException) as exc:  # invalid parameters at start-up
-        print(f'{os.path.basename(sys.argv[0] or "driver")}: {exc}', file=sys.stderr,
-              flush=True)
-        status = 2
-    finally:
-        if node is not None:
-            try:
-                node.stop_motors()
-            except Exception:  # noqa: BLE001 -- best effort: the context may be gone
-                pass
-        if executor is not None:
-            executor.shutdown()
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return status
+    return run_until_signal(DriverNode, 'driver', on_stop=lambda node: node.stop_motors(),
+                            args=args)
 
 
 if __name__ == '__main__':

@@ -50,9 +50,6 @@ node sends 0 V, deactivates (ENABLE 0) and closes the port before it exits
 """
 
 import math
-import os
-import signal
-import sys
 import threading
 import time
 
@@ -62,11 +59,7 @@ from nav_msgs.msg import Odometry
 import numpy as np
 from rcl_interfaces.msg import IntegerRange, ParameterDescriptor, ParameterType
 from rcl_interfaces.msg import SetParametersResult
-import rclpy
-from rclpy.exceptions import ParameterException
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
-from rclpy.signals import SignalHandlerOptions
 from rclpy.time import Time
 from sensor_msgs.msg import JointState
 from tf2_msgs.msg import TFMessage
@@ -74,7 +67,7 @@ from vibrobot_interfaces.msg import MotorCommand
 
 from .common import (
     declare_platform_parameters, DEFAULT_QOS, double_descriptor, MOTOR_NAMES,
-    validate_motor_command,
+    run_until_signal, validate_motor_command,
 )
 from ..hardware.backend import BackendState
 from ..hardware.motor_bank import MotorBank
@@ -516,54 +509,22 @@ class HardwareBridgeNode(Node):
         return super().destroy_node()
 
 
-class _StopRequest:
-    """Signal handler that only records the signal; the spin loop polls it (see driver)."""
-
-    def __init__(self):
-        self.signum = None
-
-    def __call__(self, signum, frame):
-        self.signum = signum
+def _stop_bridge(node):
+    node.shutdown_board()
+    node.get_logger().info('motors 0 V, board deactivated, port closed')
 
 
 def main(args=None):
     """
     Run the hardware bridge until SIGINT/SIGTERM; return the exit status.
 
-    As in the driver, rclpy installs no signal handler: the signal sets a
-    flag, the spin loop ends, the I/O thread sends 0 V and deactivates the
-    board (ENABLE 0), the port is closed and rclpy shuts down.  Exit status
-    0, or 2 for invalid parameters at start-up.
+    As in the driver (:func:`~.common.run_until_signal`): the signal ends the spin
+    loop, the I/O thread sends 0 V and deactivates the board (ENABLE 0), the port
+    is closed and rclpy shuts down.  Exit status 0, or 2 for invalid parameters at
+    start-up.
     """
-    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    stop = _StopRequest()
-    signal.signal(signal.SIGINT, stop)
-    signal.signal(signal.SIGTERM, stop)
-    node = None
-    executor = None
-    status = 0
-    try:
-        node = HardwareBridgeNode()
-        executor = SingleThreadedExecutor()
-        executor.add_node(node)
-        while stop.signum is None:
-            executor.spin_once(timeout_sec=0.1)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except (ValueError, ParameterException) as exc:  # invalid parameters at start-up
-        print(f'{os.path.basename(sys.argv[0] or "hardware_bridge")}: invalid parameters: '
-              f'{exc}', file=sys.stderr, flush=True)
-        status = 2
-    finally:
-        if node is not None:
-            node.shutdown_board()
-            node.get_logger().info('motors 0 V, board deactivated, port closed')
-        if executor is not None:
-            executor.shutdown()
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return status
+    return run_until_signal(HardwareBridgeNode, 'hardware_bridge', on_stop=_stop_bridge,
+                            args=args)
 
 
 if __name__ == '__main__':

@@ -44,27 +44,20 @@ omega_tip / omega_hop, as the driver's), ``control_rate_hz``,
 
 from dataclasses import dataclass
 import math
-import os
-import signal
-import sys
 
 from nav_msgs.msg import Odometry
 import numpy as np
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
-import rclpy
 from rclpy.action import ActionServer, CancelResponse, GoalResponse
-from rclpy.exceptions import ParameterException
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
-from rclpy.signals import SignalHandlerOptions
 from rclpy.task import Future
 from sensor_msgs.msg import JointState
 from vibrobot_interfaces.action import FollowPath
 from vibrobot_interfaces.msg import LegForces, MotorCommand, PathSegment, StepCommand
 
 from .common import check_platform_update, declare_platform_parameters, DEFAULT_QOS, \
-    double_descriptor, MOTOR_NAMES
+    double_descriptor, MOTOR_NAMES, run_until_signal
 from ..analysis.critical_speeds import omega_sl, RPM
 from ..analysis.cycle import solve_cycle
 from ..analysis.motor_ripple import DcStepModel, stop_tail
@@ -507,6 +500,16 @@ class PlannerNode(Node):
         if job.future is not None and not job.future.done():
             job.future.set_result(result)
 
+    @property
+    def job(self):
+        """The running request (a FollowPath goal or a /cmd_step), or None."""
+        return self._job
+
+    def finish_job(self, reason):
+        """End the running request now (its goal is aborted with ``reason``)."""
+        if self._job is not None:
+            self._finish(self._job, 'preempted', reason)
+
     def stop_motors(self):
         """Command zero speed once (on shutdown)."""
         self._command.header.stamp = self.get_clock().now().to_msg()
@@ -514,57 +517,21 @@ class PlannerNode(Node):
         self._command_pub.publish(self._command)
 
 
-class _StopRequest:
-    """Signal handler that only records the signal; the spin loop polls it."""
-
-    def __init__(self):
-        self.signum = None
-
-    def __call__(self, signum, frame):
-        self.signum = signum
+def _stop_planner(node):
+    node.stop_motors()
+    if node.job is not None:
+        node.finish_job('planner shut down')
 
 
 def main(args=None):
     """
     Run the planner node until SIGINT/SIGTERM; return the exit status.
 
-    On a signal the node commands zero speed once (the driver's watchdog would stop
-    the motors anyway), aborts a running goal, and exits with status 0; invalid
-    parameters at start-up give status 2.
+    On the signal the node commands zero speed once (the driver's watchdog would stop
+    the motors anyway) and aborts a running goal (:func:`~.common.run_until_signal`);
+    exit status 0, or 2 for invalid parameters at start-up.
     """
-    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    stop = _StopRequest()
-    signal.signal(signal.SIGINT, stop)
-    signal.signal(signal.SIGTERM, stop)
-    node = None
-    executor = None
-    status = 0
-    try:
-        node = PlannerNode()
-        executor = SingleThreadedExecutor()
-        executor.add_node(node)
-        while stop.signum is None:
-            executor.spin_once(timeout_sec=0.1)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except (ValueError, ParameterException) as exc:
-        print(f'{os.path.basename(sys.argv[0] or "planner")}: {exc}', file=sys.stderr,
-              flush=True)
-        status = 2
-    finally:
-        if node is not None:
-            try:
-                node.stop_motors()
-                if node._job is not None:
-                    node._finish(node._job, 'preempted', 'planner shut down')
-            except Exception:  # noqa: BLE001 -- best effort: the context may be gone
-                pass
-        if executor is not None:
-            executor.shutdown()
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return status
+    return run_until_signal(PlannerNode, 'planner', on_stop=_stop_planner, args=args)
 
 
 if __name__ == '__main__':
