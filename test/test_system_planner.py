@@ -178,10 +178,10 @@ def test_follow_path_2mrad_rotation_ends_within_5_percent(graph):
     procs, client, logs = graph
     client.reset()
     start = client.pose()
-    # Clockwise as in Sec. 8 (ii), in 0.1 mrad steps (the paper's 0.2 mrad is beyond the
-    # hopping limit): 20 cycles, so that one step is 5 % of the angle.
+    # Clockwise as in Sec. 8 (ii), in 0.05 mrad steps (the paper's 0.2 mrad is beyond the
+    # hopping limit): 40 cycles, so that an open-loop stop a step late is 2.5 %.
     handle = client.send_goal([PathSegment(kind=PathSegment.ROTATE, angle=-2e-3,
-                                           step_size=1e-4)])
+                                           step_size=5e-5)])
     status, result = client.result(handle)
     client.motors_at_rest()
     end = client.pose()
@@ -310,8 +310,10 @@ def test_planner_stops_cleanly_on_sigint(graph, ros_env, tmp_path):
     proc, log = _start('vibrobot-planner', ['-r', '__node:=planner_two'], ros_env(),
                        tmp_path)
     try:
-        time.sleep(3.0)
-        assert proc.poll() is None
+        deadline = time.monotonic() + 60.0
+        while 'planner ready' not in (tmp_path / 'vibrobot-planner.log').read_text():
+            assert proc.poll() is None and time.monotonic() < deadline
+            time.sleep(0.2)
         proc.send_signal(signal.SIGINT)
         assert proc.wait(timeout=15) == 0
     finally:
