@@ -126,7 +126,7 @@ def run(args, params):
         group.stop()
         for s, handler in old.items():
             signal.signal(s, handler)
-    return _write_outputs(out, report, interrupted)
+    return _write_outputs(out, report, interrupted, params)
 
 
 def _plan_notes(plan):
@@ -174,12 +174,22 @@ def _run_goal(env, group, segments, plan, max_step, timeout, interrupted):
         raise
 
 
-def _write_outputs(out, report, interrupted):
+def _write_outputs(out, report, interrupted, params):
     recording = os.path.join(out, 'recording')
     written = []
     try:
         from ..plotting.recording import plot_recording
         written = plot_recording(recording, os.path.join(out, 'plots'))
+        # /leg_forces is recorded at 100 Hz, under one sample per revolution: the
+        # recording shows the envelope, and the physics core draws Fig. 13 itself (the
+        # leg friction of the first cycle).  A faster topic would load the machine and
+        # make the open-loop stops late.
+        from ..reproduce import reproduce
+
+        def keep(text):
+            if text.startswith('wrote '):
+                written.append(text.split()[1])
+        reproduce(params, os.path.join(out, 'plots'), only=['13'], log=keep)
     except Exception as exc:  # noqa: BLE001 -- the recording and summary still count
         print(f'vibrobot demo: plots not written: {exc}', file=sys.stderr)
     if report is None:
