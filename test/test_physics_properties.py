@@ -218,10 +218,8 @@ def general_inputs(draw):
     return params, ('voltage', volts), phase
 
 
-@SETTINGS
-@given(general_inputs())
-def test_general_inputs_run_with_dissipative_friction(case):
-    params, (kind, values), phase = case
+def _run_general(params, kind, values, phase):
+    """Run 30 ms in chunks, checking dissipative friction and energy closure; return the sim."""
     sim = PlatformSimulator(params)
     sim.reset(phases=phase)
     if kind == 'omega':
@@ -243,3 +241,53 @@ def test_general_inputs_run_with_dissipative_friction(case):
     # pivot-rich motion closes less tightly than pure translation/rotation at the
     # default 24 steps per revolution (the error shrinks with the step)
     assert worst < 5e-3, worst
+    return sim
+
+
+@SETTINGS
+@given(general_inputs())
+def test_general_inputs_run_with_dissipative_friction(case):
+    params, (kind, values), phase = case
+    _run_general(params, kind, values, phase)
+
+
+# Inputs Hypothesis found.  All start from rest at a load just above the friction limit
+# (phi = 1.0005 sliding, 0.92, and 1.045 pivoting about C), which falls below it again
+# within a fraction of a step: the platform creeps at < 1e-6 m/s and stops again.
+#  * (5, 1.75, 3): the Radau step from the seed velocity (1e-15 m/s) had no converging
+#    Newton iteration, and the root finder took the start for the stop: event cascade;
+#  * (5, 1.5, 3): energy closure 6.8e-3 (a stop accepted past the root);
+#  * (2, 1.75, 3): the pivot's reversal located only from one side, the step accepted
+#    past it on the stale friction branch: friction did +2.1e-9 J.
+REGRESSION_PLATFORM = dict(mu=0.53125, M=0.125, h_o=0.00390625, a=0.125)
+
+
+@pytest.mark.parametrize('omega, phase', [
+    ((-892.28596716, -1019.75539104, -637.3471194), (5.0, 1.75, 3.0)),
+    ((-892.28596716, -1019.75539104, -637.3471194), (5.0, 1.5, 3.0)),
+    ((-892.28596716, -1019.75539104, -764.81654328), (2.0, 1.75, 3.0)),
+])
+def test_creeping_starts_found_by_hypothesis(omega, phase):
+    params = DEFAULTS.replace(**REGRESSION_PLATFORM)
+    sim = _run_general(params, 'omega', np.array(omega), np.array(phase))
+    assert not sim.tipped
+    counts = sim.event_counts
+    assert counts.get('slip', 0) > 0 and counts.get('stick', 0) > 0, counts
+    assert sim.work_friction < 0.0 < sim.work_applied
+
+
+def test_creeping_pivot_stops_at_its_reversal():
+    """The pivot about C that starts at t = 0 reverses ~1.07e-4 s later: it sticks there."""
+    params = DEFAULTS.replace(**REGRESSION_PLATFORM)
+    sim = _sim(params, np.array([-892.28596716, -1019.75539104, -764.81654328]),
+               (2.0, 1.75, 3.0))
+    sim.advance(2.5e-4)
+    events = sim.pop_events()
+    assert events[0] == (0.0, 'slip', 2)
+    t_stick, kind, _ = events[1]
+    assert kind == 'stick' and 1.0e-4 < t_stick < 1.1e-4, events
+    assert sim.state == 'stuck'
+    assert sim.work_friction < 0.0
+    assert abs(sim.kinetic_energy) == 0.0
+    # one RK4 step of the pivot up to the stop: energy closes to ~2e-5 there
+    assert abs(sim.work_applied + sim.work_friction) <= 1e-4 * abs(sim.work_friction)

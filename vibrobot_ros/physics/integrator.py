@@ -418,10 +418,14 @@ def _solve_dense(A, b, n):
 RW_Z, RW_U, RW_F, RW_JAC, RW_PA, RW_PF, RW_CS, RW_WS = 0, 9, 18, 27, 54, 57, 60, 69
 RW_DU, RW_TH, RW_OM, RW_AL, RW_MAT, RW_RHS, RW_U0, RW_PSI, RW_TMP = \
     78, 81, 84, 87, 90, 171, 180, 183, 186
-N_RW = 200
+RW_ZB, RW_DZ = 200, 209
+N_RW = 220
+NEWTON_EVALS = 40    # residual evaluations of the Radau Newton iteration (with backtracking)
+NEWTON_TMIN = 1.0 / 64.0   # shortest damped Newton step (then the step is taken anyway)
 STIFF_RK4 = 2.0    # explicit RK4 while h * (friction stiffness) <= this (|R(-2)| = 1/3)
 STUCK_STRIDE = 2.0  # steps while stuck are this much longer (only motors move)
 RADAU_STRIDE = 2.0
+ROOT_ITERS = 200   # root-finder iterations: Illinois, bisecting at least every third
 
 
 @jit
@@ -601,19 +605,41 @@ def _step_slide(P, y0, h, ist, inp, aux, y1, wk, ref, rw, implicit):
     # changes the velocity by little more than that)
     floor = 1e-14 * h * (abs(WS[2, 0]) + abs(WS[2, 1]) + CS[2, 0] + CS[2, 1] + CS[2, 2]) \
         / P[I_MH]
+    # Newton's method, damped by backtracking on the residual norm: started from the
+    # explicit guess at a nearly resting leg (a start from rest, a grazing leg), the
+    # full Newton step can jump across the kink |v_j| = 0 of the friction law into a
+    # cycle; the Newton direction descends the residual norm, so halving it converges
+    Zb = rw[RW_ZB:RW_ZB + 9]
+    dZ = rw[RW_DZ:RW_DZ + 9]
+    L = P[I_LSCALE]
     converged = False
-    for _it in range(25):
+    rn_old = math.inf
+    t = 1.0
+    for _it in range(NEWTON_EVALS):
         for i in range(3):
             for a in range(3):
                 U[i, a] = u0[a] + Z[3 * i + a]
             PA[i], PF[i] = _slide_rhs(P, U[i], CS[i], WS[i], F[i], Jac[i], True, fr, ref)
-        # residual G = Z - h A F and Newton matrix I - h A (x) J
+        # residual G = Z - h A F (into rhs, negated) and its norm (wz scaled by L)
+        rn = 0.0
         for i in range(3):
             for a in range(3):
                 acc = Z[3 * i + a]
                 for jj in range(3):
                     acc -= h * RADAU_A[i, jj] * F[jj, a]
                 rhs[3 * i + a] = -acc
+                rn += (acc * L) ** 2 if a == 2 else acc * acc
+        if not math.isfinite(rn):
+            return False
+        if rn > (1.0 - 1e-4 * t) ** 2 * rn_old and t > NEWTON_TMIN:
+            # not enough decrease: go back along the Newton step
+            t *= 0.5
+            for q in range(9):
+                Z[q] = Zb[q] + t * dZ[q]
+            continue
+        # Newton matrix I - h A (x) J
+        for i in range(3):
+            for a in range(3):
                 for jj in range(3):
                     for b in range(3):
                         Mat[3 * i + a, 3 * jj + b] = -h * RADAU_A[i, jj] * Jac[jj, a, b]
@@ -623,9 +649,13 @@ def _step_slide(P, y0, h, ist, inp, aux, y1, wk, ref, rw, implicit):
         dn = 0.0
         zn = 0.0
         for q in range(9):
+            Zb[q] = Z[q]
+            dZ[q] = rhs[q]
             Z[q] += rhs[q]
             dn = max(dn, abs(rhs[q]))
             zn = max(zn, abs(Z[q]))
+        rn_old = rn
+        t = 1.0
         if not math.isfinite(dn):
             return False
         if dn <= 1e-13 * (scale + zn) + floor:
@@ -1170,7 +1200,7 @@ def _last_good_step(P, mode, y, lo, hi, ist, inp, aux, y1, yt, wk, ref, rw):
     return good
 
 
-N_WS = 500   # size of the kernel workspace (see advance)
+N_WS = 540   # size of the kernel workspace (see advance)
 
 
 def new_workspace():
@@ -1424,18 +1454,30 @@ def advance(P, y, ist, aux, inp, t_end, ev_t, ev_kind, ev_leg, ev_n, ev_counts, 
             whi = 1.0
             hi_ok = True
             lo_stop = False
-            for _ in range(100):
+            w_mark = hi - lo
+            for it in range(ROOT_ITERS):
                 if hi - lo <= 1e-13 * h:
                     break
                 if mode == SLIDE and k < 3 and lo > 0.0:
-                    # a leg stop: the lower bracket already has the leg at rest
+                    # a leg stop: the lower bracket already has the leg at rest (slow,
+                    # and slower than at the step start: a leg that has just started
+                    # from rest is as slow, but its stop lies ahead)
                     lvx, lvy = _leg_velocity(P, ylo, k)
-                    if math.sqrt(lvx * lvx + lvy * lvy) <= STOP_SPEED * ref[10]:
+                    sp_lo = math.sqrt(lvx * lvx + lvy * lvy)
+                    if sp_lo <= STOP_SPEED * ref[10] and \
+                            sp_lo <= math.sqrt(ref[2 * k] ** 2 + ref[2 * k + 1] ** 2):
                         lo_stop = True
                         break
                 a_lo = wlo * glo[k]
                 a_hi = whi * g1[k]
                 tau = (lo * a_hi - hi * a_lo) / (a_hi - a_lo) if hi_ok else 0.5 * (lo + hi)
+                if it % 3 == 2:
+                    # safeguard: Illinois creeps from one side where the guard spans
+                    # orders of magnitude (a guard scaled by a seed velocity, a bent
+                    # guard); bisect unless the last three steps halved the bracket
+                    if hi - lo > 0.5 * w_mark:
+                        tau = 0.5 * (lo + hi)
+                    w_mark = hi - lo
                 if not (lo < tau < hi):
                     tau = 0.5 * (lo + hi)
                 step_ok = _step(P, mode, y, tau, ist, inp, aux, yt, wk, ref, rw)
