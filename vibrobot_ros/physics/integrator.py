@@ -418,10 +418,7 @@ def _solve_dense(A, b, n):
 RW_Z, RW_U, RW_F, RW_JAC, RW_PA, RW_PF, RW_CS, RW_WS = 0, 9, 18, 27, 54, 57, 60, 69
 RW_DU, RW_TH, RW_OM, RW_AL, RW_MAT, RW_RHS, RW_U0, RW_PSI, RW_TMP = \
     78, 81, 84, 87, 90, 171, 180, 183, 186
-RW_ZB, RW_DZ = 200, 209
-N_RW = 220
-NEWTON_EVALS = 40    # residual evaluations of the Radau Newton iteration (with backtracking)
-NEWTON_TMIN = 1.0 / 64.0   # shortest damped Newton step (then the step is taken anyway)
+N_RW = 200
 STIFF_RK4 = 2.0    # explicit RK4 while h * (friction stiffness) <= this (|R(-2)| = 1/3)
 STUCK_STRIDE = 2.0  # steps while stuck are this much longer (only motors move)
 RADAU_STRIDE = 2.0
@@ -605,41 +602,19 @@ def _step_slide(P, y0, h, ist, inp, aux, y1, wk, ref, rw, implicit):
     # changes the velocity by little more than that)
     floor = 1e-14 * h * (abs(WS[2, 0]) + abs(WS[2, 1]) + CS[2, 0] + CS[2, 1] + CS[2, 2]) \
         / P[I_MH]
-    # Newton's method, damped by backtracking on the residual norm: started from the
-    # explicit guess at a nearly resting leg (a start from rest, a grazing leg), the
-    # full Newton step can jump across the kink |v_j| = 0 of the friction law into a
-    # cycle; the Newton direction descends the residual norm, so halving it converges
-    Zb = rw[RW_ZB:RW_ZB + 9]
-    dZ = rw[RW_DZ:RW_DZ + 9]
-    L = P[I_LSCALE]
     converged = False
-    rn_old = math.inf
-    t = 1.0
-    for _it in range(NEWTON_EVALS):
+    for _it in range(25):
         for i in range(3):
             for a in range(3):
                 U[i, a] = u0[a] + Z[3 * i + a]
             PA[i], PF[i] = _slide_rhs(P, U[i], CS[i], WS[i], F[i], Jac[i], True, fr, ref)
-        # residual G = Z - h A F (into rhs, negated) and its norm (wz scaled by L)
-        rn = 0.0
+        # residual G = Z - h A F and Newton matrix I - h A (x) J
         for i in range(3):
             for a in range(3):
                 acc = Z[3 * i + a]
                 for jj in range(3):
                     acc -= h * RADAU_A[i, jj] * F[jj, a]
                 rhs[3 * i + a] = -acc
-                rn += (acc * L) ** 2 if a == 2 else acc * acc
-        if not math.isfinite(rn):
-            return False
-        if rn > (1.0 - 1e-4 * t) ** 2 * rn_old and t > NEWTON_TMIN:
-            # not enough decrease: go back along the Newton step
-            t *= 0.5
-            for q in range(9):
-                Z[q] = Zb[q] + t * dZ[q]
-            continue
-        # Newton matrix I - h A (x) J
-        for i in range(3):
-            for a in range(3):
                 for jj in range(3):
                     for b in range(3):
                         Mat[3 * i + a, 3 * jj + b] = -h * RADAU_A[i, jj] * Jac[jj, a, b]
@@ -649,13 +624,9 @@ def _step_slide(P, y0, h, ist, inp, aux, y1, wk, ref, rw, implicit):
         dn = 0.0
         zn = 0.0
         for q in range(9):
-            Zb[q] = Z[q]
-            dZ[q] = rhs[q]
             Z[q] += rhs[q]
             dn = max(dn, abs(rhs[q]))
             zn = max(zn, abs(Z[q]))
-        rn_old = rn
-        t = 1.0
         if not math.isfinite(dn):
             return False
         if dn <= 1e-13 * (scale + zn) + floor:
@@ -1200,7 +1171,7 @@ def _last_good_step(P, mode, y, lo, hi, ist, inp, aux, y1, yt, wk, ref, rw):
     return good
 
 
-N_WS = 540   # size of the kernel workspace (see advance)
+N_WS = 500   # size of the kernel workspace (see advance)
 
 
 def new_workspace():
