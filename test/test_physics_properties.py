@@ -254,8 +254,8 @@ def test_general_inputs_run_with_dissipative_friction(case):
 # Inputs Hypothesis found.  All start from rest at a load just above the friction limit
 # (phi = 1.0005 sliding, 0.92, and 1.045 pivoting about C), which falls below it again
 # within a fraction of a step: the platform creeps at < 1e-6 m/s and stops again.
-#  * (5, 1.75, 3): the Radau step from the seed velocity (1e-15 m/s) had no converging
-#    Newton iteration, and the root finder took the start for the stop: event cascade;
+#  * (5, 1.75, 3): the root finder took the seed velocity (1e-15 m/s, slow but speeding
+#    up) for the stop, which _resolve then rejected, again and again: event cascade;
 #  * (5, 1.5, 3): energy closure 6.8e-3 (a stop accepted past the root);
 #  * (2, 1.75, 3): the pivot's reversal located only from one side, the step accepted
 #    past it on the stale friction branch: friction did +2.1e-9 J.
