@@ -16,9 +16,10 @@ from scipy.linalg import null_space
 from scipy.optimize import minimize
 
 from vibrobot_ros.params import load_params
+from vibrobot_ros.physics import integrator as K
 from vibrobot_ros.physics.friction import (GAUGE_WORK, KIND_NONE, KIND_SMOOTH, slip_direction,
                                            stick_gauge)
-from vibrobot_ros.physics.model import build_parameter_vector, leg_positions
+from vibrobot_ros.physics.model import build_parameter_vector, I_IROT, I_MH, leg_positions
 
 N_SAMPLES = 200
 
@@ -304,3 +305,70 @@ def test_slip_direction_solves_coulomb_condition():
             # the leg holds: lam = 0 (bracket collapses to 0)
             assert lam <= 1e-12 * bn, (G, b, cj, lam)
     assert slipping > 50
+
+
+# --- the start from rest by Gauss's principle (integrator._dynamic_start) ------------------
+
+def _gauss_F(P, legs, W, c, a):
+    """F(a) = a.M a / 2 - W.a + sum_j c_j |v_j'| for body accelerations a = (ax, ay, aw)."""
+    Mh, Iz = P[I_MH], P[I_IROT]
+    return (0.5 * (Mh * (a[0] ** 2 + a[1] ** 2) + Iz * a[2] ** 2) - float(np.dot(W, a)) +
+            _friction_power(legs, c, a))
+
+
+def _pivot_acceleration(P, legs, W, c, j):
+    """Return the body acceleration of a start pivoting about leg j (1-D minimum of F)."""
+    Mh, Iz = P[I_MH], P[I_IROT]
+    xj, yj = legs[j]
+    e = np.array([yj, -xj, 1.0])                 # CM acceleration per unit aw about leg j
+    mp = float(np.dot(W, e))
+    cm = sum(c[k] * math.hypot(*(legs[k] - legs[j])) for k in range(3) if k != j)
+    return (mp - math.copysign(cm, mp)) / (Iz + Mh * (xj * xj + yj * yj)) * e
+
+
+def test_dynamic_start_is_the_coulomb_start(P, legs, L, sample):
+    """
+    The start from rest minimises F and satisfies Coulomb's law at every leg.
+
+    Rest exactly when the load lies in the friction limit set (phi < 1); a pivot whose
+    leg supplies at most its friction limit; otherwise all legs slide, with each leg's
+    friction opposite its acceleration and Newton-Euler closing.  A derivative-free
+    search from several starts never finds a lower F.
+    """
+    Mh, Iz = P[I_MH], P[I_IROT]
+    rng = np.random.default_rng(11)
+    kinds = set()
+    for W, c, phi, _kind, _u, _f, _ref in sample[:120]:
+        fr, u, gw = np.zeros(6), np.zeros(3), np.zeros(GAUGE_WORK)
+        kind = int(K._dynamic_start(P, np.asarray(c, float), np.asarray(W, float), fr, u, gw))
+        kinds.add(kind if kind < 0 else 0)
+        scale = float(np.linalg.norm(W[:2])) + abs(W[2]) / L
+        if kind == -2:
+            assert phi < 1.0 + 1e-9, (W, c, phi)
+            a = np.zeros(3)
+        else:
+            assert phi > 1.0 - 1e-9, (W, c, phi)
+        if kind >= 0:
+            a = _pivot_acceleration(P, legs, W, c, kind)
+            assert math.hypot(fr[2 * kind], fr[2 * kind + 1]) <= c[kind] * (1 + 1e-12)
+            direction = _unscale_twist(u, L)
+            assert abs(np.dot(direction, a)) == pytest.approx(
+                np.linalg.norm(direction) * np.linalg.norm(a), rel=1e-12)
+        elif kind == -1:
+            a = _unscale_twist(u, L)
+            v = np.column_stack([a[0] - a[2] * legs[:, 1], a[1] + a[2] * legs[:, 0]])
+            sp = np.hypot(v[:, 0], v[:, 1])
+            assert np.all(sp > 0.0)
+            f = -(np.asarray(c)[:, None] * v / sp[:, None])          # Coulomb, each leg
+            moment = np.sum(legs[:, 0] * f[:, 1] - legs[:, 1] * f[:, 0])
+            res = np.array([Mh * a[0] - W[0] - f[:, 0].sum(),
+                            Mh * a[1] - W[1] - f[:, 1].sum(),
+                            Iz * a[2] - W[2] - moment])
+            assert np.linalg.norm(res[:2]) + abs(res[2]) / L <= 1e-8 * scale, res
+        F0 = _gauss_F(P, legs, W, c, a)
+        a_ref = np.array([W[0] / Mh, W[1] / Mh, W[2] / Iz])
+        for x0 in [a, a_ref] + [rng.normal(size=3) * np.abs(a_ref) for _ in range(2)]:
+            r = minimize(lambda x: _gauss_F(P, legs, W, c, x), x0, method='Powell',
+                         options={'xtol': 1e-12, 'ftol': 1e-15, 'maxfev': 20000})
+            assert r.fun >= F0 - 1e-9 * max(abs(F0), 1e-12), (W, c, kind, r.fun, F0)
+    assert kinds == {-2, -1, 0}, kinds

@@ -276,6 +276,25 @@ def test_creeping_starts_found_by_hypothesis(omega, phase):
     assert sim.work_friction < 0.0 < sim.work_applied
 
 
+def test_contradictory_pivot_start_resolved_by_gauss_principle():
+    """
+    A start from rest where the gauge's pivot about B cannot hold (hypothesis found it).
+
+    Loads 4 % over B's friction limit in the pivot, while the slide from B's slip
+    direction stops at once: the events used to repeat every 2.4e-15 s without end.
+    The cascade is resolved once by the Gauss-principle start (all legs slide); the
+    motion then closes its energy balance like any other.
+    """
+    params = DEFAULTS.replace(mu=0.3762200494044396, M=0.08916071759240242,
+                              h_o=0.005072646384334285, a=0.22442237844597396)
+    sim = _run_general(params, 'omega', np.array([431.05735088, -431.05735088, 795.85351023]),
+                       np.array([4.08022995, 1.45676304, 3.97031366]))
+    counts = sim.event_counts
+    assert counts.get('cascade', 0) == 1, counts
+    assert counts.get('stick', 0) > 0 and sim.t == pytest.approx(0.03)
+    assert sim.work_friction < 0.0 < sim.work_applied
+
+
 def test_creeping_pivot_stops_at_its_reversal():
     """The pivot about C that starts at t = 0 reverses ~1.07e-4 s later: it sticks there."""
     params = DEFAULTS.replace(**REGRESSION_PLATFORM)

@@ -26,6 +26,14 @@ When a guard changes sign within a step, its root is found by Illinois
 step start, to ~1e-13 of the step, and the new state is chosen by the
 friction law (friction.py) at the event.  Nothing is smoothed.
 
+A start from rest follows the impending twist of the quasi-static gauge.  Where
+that choice contradicts itself at the friction limit (the pivot it picks needs
+more than its leg's friction and the slide it then resolves to stops at once),
+events repeat without time advancing; after STALL_LIMIT of them the state is
+chosen by Gauss's principle with Coulomb friction instead (_dynamic_start, the
+unique consistent start) and a 'cascade' event is logged.  A cascade that
+persists (HOLD_LIMIT in a row) raises an error rather than going on.
+
 The kernel is written for numba (see _jit.py) and advances the state arrays
 in place; simulation.py wraps it in a Python class.
 """
@@ -38,7 +46,7 @@ from ._jit import jit, jit_alloc
 from .actuation import motor_loads, planar_wrench
 from .contact import normal_forces
 from .friction import GAUGE_WORK, slip_direction, stick_gauge
-from .model import I_C, I_IROT, I_LEG, I_LSCALE, I_MH, I_mu
+from .model import I_C, I_IROT, I_LEG, I_LEGS, I_LSCALE, I_MH, I_mu
 from .motor import motor_acceleration, motor_acceleration_on, motor_drive, motor_sense
 
 __all__ = [
@@ -65,10 +73,10 @@ NA = 12
 
 # events
 EV_SLIP, EV_STICK, EV_REVERSE, EV_PIVOT, EV_PIVOT_SLIP, EV_LEG_SLIP = 0, 1, 2, 3, 4, 5
-EV_TIP, EV_HOP, EV_MOTOR_STOP, EV_MOTOR_START = 6, 7, 8, 9
+EV_TIP, EV_HOP, EV_MOTOR_STOP, EV_MOTOR_START, EV_CASCADE = 6, 7, 8, 9, 10
 EVENT_NAMES = ('slip', 'stick', 'reverse', 'pivot', 'pivot_slip', 'leg_slip', 'tip', 'hop',
-               'motor_stop', 'motor_start')
-N_EVENT_KINDS = 10
+               'motor_stop', 'motor_start', 'cascade')
+N_EVENT_KINDS = 11
 
 # guards
 G_LEG, G_STICK, G_REV, G_TIP, G_MOT = 0, 3, 4, 5, 6
@@ -81,6 +89,10 @@ _SEED_MOVING = 1e-8    # seed of a leg that starts while others move, relative t
 _STOP_TOL = 1e-6       # a leg is at rest below this fraction of the step's leg speeds
 STOP_SPEED = 1e-8      # ... or below this fraction of one step's velocity change
 STOP_AIM = 0.999       # steps end this fraction of the way to a predicted stop
+STALL_STEP = 1e-9      # a step shorter than this fraction of the nominal one makes no progress
+STALL_LIMIT = 50       # events or steps in a row without progress: an event cascade
+HOLD_FIRST = 1e-6      # the first hold step of a cascade, relative to a stuck step (doubling)
+HOLD_LIMIT = 100       # cascades in a row (the holds among them doubling) before giving up
 
 
 def new_state():
@@ -844,6 +856,149 @@ def _start_from_rest(P, y, ist, aux, kind, u):
 
 
 @jit
+def _dynamic_start(P, c, W, fr, u, gw):
+    """
+    Start from rest by Gauss's principle with Coulomb friction; returns the kind.
+
+    At rest the accelerations a (scaled coordinates (ax, ay, L aw)) minimise the
+    strictly convex F(a) = a.Ms a / 2 - Ws.a + sum_j c_j |J_j a|, with Ms =
+    diag(Mh, Mh, Iz / L^2) and Ws = (Fx, Fy, Mz / L); the leg accelerations J_j a
+    give the directions in which the legs start, the minimiser is unique and
+    every leg force satisfies Coulomb's law.  Either a pivot about leg j solves
+    it (its required force fits in c_j: the minimiser lies on that kink), or
+    all three legs slide and Newton's method on the smooth F finds it.  u
+    receives the direction of a.  Returns 0..2 (pivot leg), -1 (slide) or -2
+    (no motion: F is minimal at rest).
+
+    The impending twist of the quasi-static gauge (stick_gauge) picks the start
+    almost always, at a fraction of the cost; this is the fallback where that
+    start contradicts itself (an event cascade, see advance).
+    """
+    Mh = P[I_MH]
+    Iz = P[I_IROT]
+    L = P[I_LSCALE]
+    X = P[I_LEGS:I_LEGS + 3]
+    Y = P[I_LEGS + 3:I_LEGS + 6]
+    for j in range(3):
+        xj = P[I_LEG + 2 * j]
+        yj = P[I_LEG + 2 * j + 1]
+        mp = W[2] - (xj * W[1] - yj * W[0])
+        cm = 0.0
+        for k in range(3):
+            if k != j:
+                cm += c[k] * math.hypot(P[I_LEG + 2 * k] - xj, P[I_LEG + 2 * k + 1] - yj)
+        if abs(mp) <= cm:
+            continue          # the load cannot turn the platform about leg j
+        sg = 1.0 if mp > 0.0 else -1.0
+        _pivot_rhs(P, j, 0.0, c, W, fr, sg)
+        if math.hypot(fr[2 * j], fr[2 * j + 1]) <= c[j]:
+            u[0] = sg * yj
+            u[1] = -sg * xj
+            u[2] = sg * L
+            return j
+    # all legs slide: Newton's method on F with |v| smoothed to sqrt(|v|^2 + e^2), e
+    # shrinking to 1e-12 of the acceleration scale (each level warm-starts the next)
+    ms = gw[0:3]
+    wv = gw[3:6]
+    r = gw[6:9]
+    Hm = gw[9:18].reshape((3, 3))
+    tr = gw[18:21]
+    ms[0] = Mh
+    ms[1] = Mh
+    ms[2] = Iz / (L * L)
+    wv[0] = W[0]
+    wv[1] = W[1]
+    wv[2] = W[2] / L
+    for a in range(3):
+        u[a] = wv[a] / ms[a]
+    scale = math.sqrt(u[0] ** 2 + u[1] ** 2 + u[2] ** 2)
+    if scale == 0.0:
+        return -2
+    e = scale
+    for _level in range(13):
+        f = _smoothed_gauss(X, Y, c, ms, wv, u, e, r, Hm, True)
+        for _it in range(50):
+            # Newton step Hm d = -r by Cramer's rule (Hm symmetric positive definite)
+            c00 = Hm[1, 1] * Hm[2, 2] - Hm[1, 2] * Hm[1, 2]
+            c01 = Hm[0, 2] * Hm[1, 2] - Hm[0, 1] * Hm[2, 2]
+            c02 = Hm[0, 1] * Hm[1, 2] - Hm[0, 2] * Hm[1, 1]
+            c11 = Hm[0, 0] * Hm[2, 2] - Hm[0, 2] * Hm[0, 2]
+            c12 = Hm[0, 1] * Hm[0, 2] - Hm[0, 0] * Hm[1, 2]
+            c22 = Hm[0, 0] * Hm[1, 1] - Hm[0, 1] * Hm[0, 1]
+            det = Hm[0, 0] * c00 + Hm[0, 1] * c01 + Hm[0, 2] * c02
+            d0 = -(c00 * r[0] + c01 * r[1] + c02 * r[2]) / det
+            d1 = -(c01 * r[0] + c11 * r[1] + c12 * r[2]) / det
+            d2 = -(c02 * r[0] + c12 * r[1] + c22 * r[2]) / det
+            if math.sqrt(d0 * d0 + d1 * d1 + d2 * d2) <= 1e-15 * scale:
+                break
+            step = 1.0
+            ft = f
+            for _ls in range(60):
+                tr[0] = u[0] + step * d0
+                tr[1] = u[1] + step * d1
+                tr[2] = u[2] + step * d2
+                ft = _smoothed_gauss(X, Y, c, ms, wv, tr, e, r, Hm, False)
+                if ft <= f:
+                    break
+                step *= 0.5
+            if ft > f:
+                break         # no descent left: at the minimum to rounding
+            u[0] = tr[0]
+            u[1] = tr[1]
+            u[2] = tr[2]
+            f = _smoothed_gauss(X, Y, c, ms, wv, u, e, r, Hm, True)
+        e *= 0.1
+    if f >= 0.0:
+        return -2             # F(0) = 0 is the minimum: the platform stays at rest
+    for j in range(3):
+        if math.hypot(u[0] - u[2] * Y[j], u[1] + u[2] * X[j]) <= 1e-9 * scale:
+            return -2         # at a kink the pivot test rejected: undecided, hold
+    return -1
+
+
+@jit
+def _smoothed_gauss(X, Y, c, ms, wv, u, e, r, Hm, derivs):
+    """F(u) of _dynamic_start, |v| -> sqrt(|v|^2 + e^2); with derivs its gradient r, Hessian Hm."""
+    f = 0.0
+    for a in range(3):
+        f += 0.5 * ms[a] * u[a] * u[a] - wv[a] * u[a]
+    if derivs:
+        for a in range(3):
+            r[a] = ms[a] * u[a] - wv[a]
+            for b in range(3):
+                Hm[a, b] = 0.0
+            Hm[a, a] = ms[a]
+    for j in range(3):
+        vx = u[0] - u[2] * Y[j]
+        vy = u[1] + u[2] * X[j]
+        sp = math.sqrt(vx * vx + vy * vy + e * e)
+        f += c[j] * sp
+        if not derivs:
+            continue
+        # J_j = [[1, 0, -Y_j], [0, 1, X_j]]; d sp / d v = v / sp
+        gx = c[j] * vx / sp
+        gy = c[j] * vy / sp
+        r[0] += gx
+        r[1] += gy
+        r[2] += -Y[j] * gx + X[j] * gy
+        k = c[j] / sp
+        hxx = k * (1.0 - vx * vx / (sp * sp))
+        hxy = -k * vx * vy / (sp * sp)
+        hyy = k * (1.0 - vy * vy / (sp * sp))
+        Hm[0, 0] += hxx
+        Hm[0, 1] += hxy
+        Hm[1, 1] += hyy
+        Hm[0, 2] += -Y[j] * hxx + X[j] * hxy
+        Hm[1, 2] += -Y[j] * hxy + X[j] * hyy
+        Hm[2, 2] += Y[j] * Y[j] * hxx - 2.0 * X[j] * Y[j] * hxy + X[j] * X[j] * hyy
+    if derivs:
+        Hm[1, 0] = Hm[0, 1]
+        Hm[2, 0] = Hm[0, 2]
+        Hm[2, 1] = Hm[1, 2]
+    return f
+
+
+@jit
 def _rest(P, y, ist, inp, aux, t, evlog, ev_t, ev_kind, ev_leg, ev_n, ev_counts,
           s, fz, n, N, c, W, al, u_tmp, f_tmp, gw):
     """Bring the platform to rest: it sticks, or starts again at once (locomotion)."""
@@ -1228,6 +1383,8 @@ def advance(P, y, ist, aux, inp, t_end, ev_t, ev_kind, ev_leg, ev_n, ev_counts, 
                 y[OM + i] = 0.0
                 _log_event(aux[A_T], EV_MOTOR_START, i, ev_t, ev_kind, ev_leg, ev_n, ev_counts)
     stalls = 0
+    holds = 0            # consecutive hold steps (see below)
+    holding = False      # this step holds the platform stuck after a cascade
     need_check = True
     have_g = False
     prev_t = -math.inf
@@ -1235,6 +1392,33 @@ def advance(P, y, ist, aux, inp, t_end, ev_t, ev_kind, ev_leg, ev_n, ev_counts, 
     prev_s1 = ws[169 + 80 + N_RW + GAUGE_WORK:169 + 80 + N_RW + GAUGE_WORK + 3]
     while aux[A_T] < t_end:
         t0 = aux[A_T]
+        if stalls > STALL_LIMIT:
+            # An event cascade: the resolution and the stop test disagree at this instant,
+            # so time no longer advances.  Seen where the platform creeps from rest at the
+            # friction limit: the impending twist of the quasi-static gauge says "pivot",
+            # the pivot needs more than its leg's friction, and the slide it resolves to
+            # stops again at once.  Start from rest by Gauss's principle instead (the
+            # exact Coulomb start, _dynamic_start); if even that says "rest", hold the
+            # platform stuck for one short step and decide again at the next instant.
+            holds += 1
+            if holds > HOLD_LIMIT:
+                ist[I_STATUS] = STATUS_ZENO
+                return STATUS_ZENO
+            y[VX] = 0.0
+            y[VY] = 0.0
+            y[WZ] = 0.0
+            _loads(P, y, ist, inp, s, fz, n, N, c, W, al)
+            kind = _dynamic_start(P, c, W, fr, u_tmp, gw)
+            if kind == -2:
+                ist[I_MODE] = STUCK
+                holding = True
+            else:
+                _start_from_rest(P, y, ist, aux, kind, u_tmp)
+                fresh = True
+            _log_event(t0, EV_CASCADE, kind, ev_t, ev_kind, ev_leg, ev_n, ev_counts)
+            stalls = 0
+            have_g = False
+            need_check = True
         if _quiet(y, ist, inp):
             while smp_n[0] < smp_t.shape[0] and smp_t[smp_n[0]] <= t_end:
                 for a in range(NY):
@@ -1251,6 +1435,10 @@ def advance(P, y, ist, aux, inp, t_end, ev_t, ev_kind, ev_leg, ev_n, ev_counts, 
             h = min(h, 2.0 * math.pi / (aux[A_SPC] * wmax))
         if mode == STUCK or mode == TIPPED:
             h *= STUCK_STRIDE
+        h_full = h           # the step before it is shortened to meet an event
+        if holding:
+            # short holds first: a disagreement at one instant is over at the next
+            h *= min(1.0, HOLD_FIRST * 2.0 ** (holds - 1))
         if t_end - t0 < h:
             h = t_end - t0
         _set_reference(P, mode, y, ist, inp, ref)
@@ -1276,7 +1464,7 @@ def advance(P, y, ist, aux, inp, t_end, ev_t, ev_kind, ev_leg, ev_n, ev_counts, 
         if mode == STUCK and g0[G_STICK] > 0.0:
             for a in range(3):
                 aux[A_WARM + a] = u_tmp[a]
-        if need_check:
+        if need_check and not holding:
             # a state that does not hold at the step start switches at once
             fire = False
             for k in range(NG):
@@ -1292,9 +1480,6 @@ def advance(P, y, ist, aux, inp, t_end, ev_t, ev_kind, ev_leg, ev_n, ev_counts, 
                          ev_counts, dyt, s, fz, n, N, c, W, al, fr, u_tmp, f_tmp, gw)
                 fresh = True
                 stalls += 1
-                if stalls > 50:
-                    ist[I_STATUS] = STATUS_ZENO
-                    return STATUS_ZENO
                 continue
         ref[11] = 0.0
         if mode == SLIDE:
@@ -1350,9 +1535,6 @@ def advance(P, y, ist, aux, inp, t_end, ev_t, ev_kind, ev_leg, ev_n, ev_counts, 
                 need_check = True
                 fresh = True
                 stalls += 1
-                if stalls > 50:
-                    ist[I_STATUS] = STATUS_ZENO
-                    return STATUS_ZENO
                 continue
         ok = _step(P, mode, y, h, ist, inp, aux, y1, wk, ref, rw)
         forced = False
@@ -1408,9 +1590,20 @@ def advance(P, y, ist, aux, inp, t_end, ev_t, ev_kind, ev_leg, ev_n, ev_counts, 
             if not math.isfinite(y[X] + y[Y] + y[PSI] + y[VX] + y[VY] + y[WZ]):
                 ist[I_STATUS] = STATUS_NONFINITE
                 return STATUS_NONFINITE
-            stalls = 0
-            need_check = False
-            have_g = True
+            if holding:
+                holding = False
+                need_check = True     # decide again at the end of the hold step
+                have_g = False
+            else:
+                need_check = False
+                have_g = True
+                if h > STALL_STEP * h_full:
+                    # time advances: no cascade (steps aimed at a predicted stop that
+                    # shrink to nothing, repeated after each event, are one)
+                    stalls = 0
+                    holds = 0
+                else:
+                    stalls += 1
             fresh = False
             continue
         hi = h
@@ -1521,13 +1714,13 @@ def advance(P, y, ist, aux, inp, t_end, ev_t, ev_kind, ev_leg, ev_n, ev_counts, 
                  ev_counts, dyt, s, fz, n, N, c, W, al, fr, u_tmp, f_tmp, gw)
         need_check = True
         fresh = True
-        if hi <= 1e-9 * h:
+        if holding:
+            holding = False
+        elif hi <= STALL_STEP * h_full:
             stalls += 1
-            if stalls > 50:
-                ist[I_STATUS] = STATUS_ZENO
-                return STATUS_ZENO
         else:
             stalls = 0
+            holds = 0
     return STATUS_OK
 
 
