@@ -903,6 +903,7 @@ def _dynamic_start(P, c, W, fr, u, gw):
     r = gw[6:9]
     Hm = gw[9:18].reshape((3, 3))
     tr = gw[18:21]
+    dd = gw[21:24]
     ms[0] = Mh
     ms[1] = Mh
     ms[2] = Iz / (L * L)
@@ -918,17 +919,13 @@ def _dynamic_start(P, c, W, fr, u, gw):
     for _level in range(13):
         f = _smoothed_gauss(X, Y, c, ms, wv, u, e, r, Hm, True)
         for _it in range(50):
-            # Newton step Hm d = -r by Cramer's rule (Hm symmetric positive definite)
-            c00 = Hm[1, 1] * Hm[2, 2] - Hm[1, 2] * Hm[1, 2]
-            c01 = Hm[0, 2] * Hm[1, 2] - Hm[0, 1] * Hm[2, 2]
-            c02 = Hm[0, 1] * Hm[1, 2] - Hm[0, 2] * Hm[1, 1]
-            c11 = Hm[0, 0] * Hm[2, 2] - Hm[0, 2] * Hm[0, 2]
-            c12 = Hm[0, 1] * Hm[0, 2] - Hm[0, 0] * Hm[1, 2]
-            c22 = Hm[0, 0] * Hm[1, 1] - Hm[0, 1] * Hm[0, 1]
-            det = Hm[0, 0] * c00 + Hm[0, 1] * c01 + Hm[0, 2] * c02
-            d0 = -(c00 * r[0] + c01 * r[1] + c02 * r[2]) / det
-            d1 = -(c01 * r[0] + c11 * r[1] + c12 * r[2]) / det
-            d2 = -(c02 * r[0] + c12 * r[1] + c22 * r[2]) / det
+            for a in range(3):
+                dd[a] = -r[a]
+            if not _solve_dense(Hm, dd, 3):     # Newton step (Hm is recomputed below)
+                break
+            d0 = dd[0]
+            d1 = dd[1]
+            d2 = dd[2]
             if math.sqrt(d0 * d0 + d1 * d1 + d2 * d2) <= 1e-15 * scale:
                 break
             step = 1.0
