@@ -1522,6 +1522,20 @@ def advance(P, y, ist, aux, inp, t_end, ev_t, ev_kind, ev_leg, ev_n, ev_counts, 
                         # stay short of the predicted stop by the prediction's error
                         h = tau * max(0.5, min(STOP_AIM, 1.0 - err))
             prev_t = t0
+            if ref[11] == 0.0 and not stopped:
+                # the stiffness test above holds at the step start; a leg that slows
+                # down within the step ends it stiffer (the rate grows as 1/|v_j|)
+                lam_end = 0.0
+                for j in range(3):
+                    if prev_s1[j] < 0.0:
+                        xj = P[I_LEG + 2 * j]
+                        yj = P[I_LEG + 2 * j + 1]
+                        v_end = math.sqrt(ref[2 * j] ** 2 + ref[2 * j + 1] ** 2) + \
+                            prev_s1[j] * h
+                        k_j = c[j] * (1.0 / P[I_MH] + (xj * xj + yj * yj) / P[I_IROT])
+                        lam_end = max(lam_end, k_j / v_end if v_end > 0.0 else math.inf)
+                if h * lam_end > STIFF_RK4:
+                    ref[11] = 1.0
             if stopped:
                 for k in range(NG):
                     g0[k] = 1.0
