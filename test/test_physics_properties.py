@@ -295,6 +295,22 @@ def test_contradictory_pivot_start_resolved_by_gauss_principle():
     assert sim.work_friction < 0.0 < sim.work_applied
 
 
+def test_step_into_a_stop_closes_the_energy_balance():
+    """
+    A step that ends near a leg stop is integrated as the stiff step it becomes.
+
+    Hypothesis found this pivot-rich input: one explicit 0.36 ms step into a stop (its
+    legs fast at the start, nearly at rest at the end) left the energy balance open by
+    5.2e-3 of the work, and the stop resolved as a leg slip instead of a pivot.
+    """
+    params = DEFAULTS.replace(mu=0.296875, M=0.0625, h_o=0.00390625, a=0.0625)
+    sim = _run_general(params, 'omega', np.array([361.44084512, -722.88169025, -451.8010564]),
+                       np.array([0.0, 0.3125, 0.25]))
+    closure = abs(sim.kinetic_energy - (sim.work_applied + sim.work_friction))
+    assert closure < 5e-4 * sim.work_applied, closure / sim.work_applied
+    assert sim.event_counts.get('pivot', 0) >= 1, sim.event_counts
+
+
 def test_creeping_pivot_stops_at_its_reversal():
     """The pivot about C that starts at t = 0 reverses ~1.07e-4 s later: it sticks there."""
     params = DEFAULTS.replace(**REGRESSION_PLATFORM)

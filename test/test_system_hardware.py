@@ -201,7 +201,8 @@ def _track(rig, target=(-W, 0.0, W), window=1.0, mode=MotorCommand.OMEGA, attemp
     Command ``target`` through the driver; return the mean speeds over ``window`` once settled.
 
     Settled: the mean over the last 0.3 s (joint-state stamps) is within 1 % of the
-    target.  The speeds returned come from the ``window`` after that, fresh data.  An
+    target (OMEGA), or the driven motors turn at a steady speed (VOLTAGE).  The speeds
+    returned come from the ``window`` after that, fresh data.  An
     attempt (settling and window) during which a process of the chain visibly stalled
     (this 2-core machine is shared: a watchdog or a link timeout fired, or /joint_states
     paused longer than the driver's feedback timeout) is made again, up to ``attempts``
@@ -218,6 +219,20 @@ def _track(rig, target=(-W, 0.0, W), window=1.0, mode=MotorCommand.OMEGA, attemp
         t1 = client.joints[-1][1]
         speeds = client.mean_speeds(t1 - 0.3, t1)
         return speeds is not None and np.all(np.abs(speeds - goal) <= 0.01 * np.abs(goal) + 1.0)
+
+    def steady():
+        # voltage mode: the driven motors turn, and their mean speed over the last 0.3 s
+        # stays within 0.5 % of the 0.3 s before (the motors' time constant is ~40 ms)
+        if not client.joints or client.joints[-1][1] - client.joints[0][1] < 0.8:
+            return False
+        t1 = client.joints[-1][1]
+        before = client.mean_speeds(t1 - 0.6, t1 - 0.3)
+        last = client.mean_speeds(t1 - 0.3, t1)
+        if before is None or last is None:
+            return False
+        driven = np.array(target) != 0.0
+        return bool(np.all(np.abs(last[driven]) > 1.0) and
+                    np.all(np.abs(last - before) <= 0.005 * np.abs(last) + 1.0))
     stalls = []
     for _ in range(attempts):
         counts = {(name, sign): rig.log(name).count(sign) for name, sign in STALL_SIGNS}
@@ -227,8 +242,11 @@ def _track(rig, target=(-W, 0.0, W), window=1.0, mode=MotorCommand.OMEGA, attemp
                 assert signs, f'never settled: {client.joints[-1:]}'
                 stalls.append((None, signs))
                 continue
-        else:
-            client.wait(1.0)
+        elif not client.spin_until(steady, TIMEOUT / 2):
+            signs = _stalls(rig, counts, np.zeros((0, 4)), feedback=False)
+            assert signs, f'never steady: {client.joints[-1:]}'
+            stalls.append((None, signs))
+            continue
         t0 = client.joints[-1][1]
         assert client.spin_until(lambda: client.joints[-1][1] >= t0 + window, TIMEOUT)
         rows = np.array([r[1:] for r in client.joints if t0 <= r[1] <= t0 + window])

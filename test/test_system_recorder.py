@@ -215,6 +215,11 @@ def test_simulator_killed_first_leaves_a_complete_bag(session):
         sim.send_signal(signal.SIGKILL)
         sim.wait(timeout=10)
         received = [row for row in client.odom if row[0] > t0]
+        # A message in flight when SIGKILL lands can reach this client and not the
+        # recorder (the dying writer delivers to one reader, not the other): nobody can
+        # record what DDS never delivered.  What arrived earlier must all be in the bag.
+        t_last = received[-1][0] if received else t0
+        delivered = [row for row in received if row[0] < t_last - 0.005]
         client.spin_until(lambda: False, 1.0)  # the recorder keeps running without it
         rec.send_signal(signal.SIGTERM)
         rc = rec.wait(timeout=20)
@@ -224,8 +229,8 @@ def test_simulator_killed_first_leaves_a_complete_bag(session):
     assert 'SIGTERM' in log.read_text()
     odom = reader.odom_arrays(bag)
     recorded = {(round(t, 6), x) for t, x in zip(odom['t'], odom['x'])}
-    missing = [row for row in received if (round(row[0], 6), row[1]) not in recorded]
-    assert len(received) > 100 and not missing, f'{len(missing)} of {len(received)} missing'
+    missing = [row for row in delivered if (round(row[0], 6), row[1]) not in recorded]
+    assert len(delivered) > 100 and not missing, f'{len(missing)} of {len(delivered)} missing'
     with open(reader.mcap_files(bag)[0], 'rb') as f:
         summary = make_reader(f).get_summary()  # finalized
     assert summary.statistics.channel_message_counts
