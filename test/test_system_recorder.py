@@ -175,7 +175,9 @@ def test_sigint_mid_run_gives_a_finalized_complete_bag(session):
     odom_stamps = set(np.round(odom['t'], 6))
     for topic, t in (('/leg_forces', legs_t), ('/tf', tf_t)):
         assert len(t) == counts[topic]
-        assert 0 < len(t) <= 100.0 * span + 2, topic
+        # at most one per 10 ms tick over the topic's own span (its first and last
+        # message need not fall inside /odom's: the subscriptions match at different times)
+        assert t[-1] - t[0] > 1.0 and len(t) <= 100.0 * (t[-1] - t[0]) + 1.5, topic
         bins = np.floor(t * 100.0 + 1e-6)
         assert np.all(np.diff(bins) >= 1), topic  # one per 10 ms interval at most
         inner = t[(t >= odom['t'][0]) & (t <= odom['t'][-1])]
