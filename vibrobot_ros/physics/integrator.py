@@ -32,7 +32,7 @@ more than its leg's friction and the slide it then resolves to stops at once),
 events repeat without time advancing; after STALL_LIMIT of them the state is
 chosen by Gauss's principle with Coulomb friction instead (_dynamic_start, the
 unique consistent start) and a 'cascade' event is logged.  A cascade that
-persists (HOLD_LIMIT in a row) raises an error rather than going on.
+persists (CASCADE_LIMIT in a row) raises an error rather than going on.
 
 The kernel is written for numba (see _jit.py) and advances the state arrays
 in place; simulation.py wraps it in a Python class.
@@ -91,8 +91,7 @@ STOP_SPEED = 1e-8      # ... or below this fraction of one step's velocity chang
 STOP_AIM = 0.999       # steps end this fraction of the way to a predicted stop
 STALL_STEP = 1e-9      # a step shorter than this fraction of the nominal one makes no progress
 STALL_LIMIT = 50       # events or steps in a row without progress: an event cascade
-HOLD_FIRST = 1e-6      # the first hold step of a cascade, relative to a stuck step (doubling)
-HOLD_LIMIT = 100       # cascades in a row (the holds among them doubling) before giving up
+CASCADE_LIMIT = 100    # cascades in a row, without progress in between, before giving up
 
 
 def new_state():
@@ -868,7 +867,7 @@ def _dynamic_start(P, c, W, fr, u, gw):
     it (its required force fits in c_j: the minimiser lies on that kink), or
     all three legs slide and Newton's method on the smooth F finds it.  u
     receives the direction of a.  Returns 0..2 (pivot leg), -1 (slide) or -2
-    (no motion: F is minimal at rest).
+    (no motion: F is minimal at rest, or undecided at a kink).
 
     The impending twist of the quasi-static gauge (stick_gauge) picks the start
     almost always, at a fraction of the cost; this is the fallback where that
@@ -949,7 +948,7 @@ def _dynamic_start(P, c, W, fr, u, gw):
         return -2             # F(0) = 0 is the minimum: the platform stays at rest
     for j in range(3):
         if math.hypot(u[0] - u[2] * Y[j], u[1] + u[2] * X[j]) <= 1e-9 * scale:
-            return -2         # at a kink the pivot test rejected: undecided, hold
+            return -2         # at a kink the pivot test rejected: undecided
     return -1
 
 
@@ -1380,8 +1379,7 @@ def advance(P, y, ist, aux, inp, t_end, ev_t, ev_kind, ev_leg, ev_n, ev_counts, 
                 y[OM + i] = 0.0
                 _log_event(aux[A_T], EV_MOTOR_START, i, ev_t, ev_kind, ev_leg, ev_n, ev_counts)
     stalls = 0
-    holds = 0            # consecutive hold steps (see below)
-    holding = False      # this step holds the platform stuck after a cascade
+    cascades = 0         # event cascades resolved without progress since (see below)
     need_check = True
     have_g = False
     prev_t = -math.inf
@@ -1395,10 +1393,10 @@ def advance(P, y, ist, aux, inp, t_end, ev_t, ev_kind, ev_leg, ev_n, ev_counts, 
             # friction limit: the impending twist of the quasi-static gauge says "pivot",
             # the pivot needs more than its leg's friction, and the slide it resolves to
             # stops again at once.  Start from rest by Gauss's principle instead (the
-            # exact Coulomb start, _dynamic_start); if even that says "rest", hold the
-            # platform stuck for one short step and decide again at the next instant.
-            holds += 1
-            if holds > HOLD_LIMIT:
+            # exact Coulomb start, _dynamic_start): at rest if it says so, and a start
+            # it cannot decide cascades again, towards the error below.
+            cascades += 1
+            if cascades > CASCADE_LIMIT:
                 ist[I_STATUS] = STATUS_ZENO
                 return STATUS_ZENO
             y[VX] = 0.0
@@ -1408,10 +1406,9 @@ def advance(P, y, ist, aux, inp, t_end, ev_t, ev_kind, ev_leg, ev_n, ev_counts, 
             kind = _dynamic_start(P, c, W, fr, u_tmp, gw)
             if kind == -2:
                 ist[I_MODE] = STUCK
-                holding = True
             else:
                 _start_from_rest(P, y, ist, aux, kind, u_tmp)
-                fresh = True
+            fresh = True
             _log_event(t0, EV_CASCADE, kind, ev_t, ev_kind, ev_leg, ev_n, ev_counts)
             stalls = 0
             have_g = False
@@ -1433,9 +1430,6 @@ def advance(P, y, ist, aux, inp, t_end, ev_t, ev_kind, ev_leg, ev_n, ev_counts, 
         if mode == STUCK or mode == TIPPED:
             h *= STUCK_STRIDE
         h_full = h           # the step before it is shortened to meet an event
-        if holding:
-            # short holds first: a disagreement at one instant is over at the next
-            h *= min(1.0, HOLD_FIRST * 2.0 ** (holds - 1))
         if t_end - t0 < h:
             h = t_end - t0
         _set_reference(P, mode, y, ist, inp, ref)
@@ -1461,7 +1455,7 @@ def advance(P, y, ist, aux, inp, t_end, ev_t, ev_kind, ev_leg, ev_n, ev_counts, 
         if mode == STUCK and g0[G_STICK] > 0.0:
             for a in range(3):
                 aux[A_WARM + a] = u_tmp[a]
-        if need_check and not holding:
+        if need_check:
             # a state that does not hold at the step start switches at once
             fire = False
             for k in range(NG):
@@ -1601,20 +1595,15 @@ def advance(P, y, ist, aux, inp, t_end, ev_t, ev_kind, ev_leg, ev_n, ev_counts, 
             if not math.isfinite(y[X] + y[Y] + y[PSI] + y[VX] + y[VY] + y[WZ]):
                 ist[I_STATUS] = STATUS_NONFINITE
                 return STATUS_NONFINITE
-            if holding:
-                holding = False
-                need_check = True     # decide again at the end of the hold step
-                have_g = False
+            need_check = False
+            have_g = True
+            if h > STALL_STEP * h_full:
+                # time advances: no cascade (steps aimed at a predicted stop that shrink
+                # to nothing, repeated after each event, are one)
+                stalls = 0
+                cascades = 0
             else:
-                need_check = False
-                have_g = True
-                if h > STALL_STEP * h_full:
-                    # time advances: no cascade (steps aimed at a predicted stop that
-                    # shrink to nothing, repeated after each event, are one)
-                    stalls = 0
-                    holds = 0
-                else:
-                    stalls += 1
+                stalls += 1
             fresh = False
             continue
         hi = h
@@ -1725,13 +1714,11 @@ def advance(P, y, ist, aux, inp, t_end, ev_t, ev_kind, ev_leg, ev_n, ev_counts, 
                  ev_counts, dyt, s, fz, n, N, c, W, al, fr, u_tmp, f_tmp, gw)
         need_check = True
         fresh = True
-        if holding:
-            holding = False
-        elif hi <= STALL_STEP * h_full:
+        if hi <= STALL_STEP * h_full:
             stalls += 1
         else:
             stalls = 0
-            holds = 0
+            cascades = 0
     return STATUS_OK
 
 
