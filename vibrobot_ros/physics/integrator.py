@@ -445,21 +445,23 @@ def _store_motors(y1, th, om):
 
 
 @jit
+def _leg_decay(P, c, j, spd):
+    """Decay rate of leg j's sliding-direction perturbations, c_j (1/Mh + r_j^2/I) / |v_j|."""
+    if spd <= 0.0:
+        return math.inf
+    xj = P[I_LEG + 2 * j]
+    yj = P[I_LEG + 2 * j + 1]
+    return c[j] * (1.0 / P[I_MH] + (xj * xj + yj * yj) / P[I_IROT]) / spd
+
+
+@jit
 def _friction_stiffness(P, u, c):
-    """Largest decay rate of sliding-direction perturbations, c_j (1/Mh + r_j^2/I) / |v_j|."""
-    Mh = P[I_MH]
-    Iz = P[I_IROT]
+    """Largest decay rate of sliding-direction perturbations over the legs (_leg_decay)."""
     lam = 0.0
     for j in range(3):
-        xj = P[I_LEG + 2 * j]
-        yj = P[I_LEG + 2 * j + 1]
-        lvx = u[0] - u[2] * yj
-        lvy = u[1] + u[2] * xj
-        spd = math.sqrt(lvx * lvx + lvy * lvy)
-        k = c[j] * (1.0 / Mh + (xj * xj + yj * yj) / Iz)
-        if spd <= 0.0:
-            return math.inf
-        lam = max(lam, k / spd)
+        lvx = u[0] - u[2] * P[I_LEG + 2 * j + 1]
+        lvy = u[1] + u[2] * P[I_LEG + 2 * j]
+        lam = max(lam, _leg_decay(P, c, j, math.sqrt(lvx * lvx + lvy * lvy)))
     return lam
 
 
@@ -1522,12 +1524,9 @@ def advance(P, y, ist, aux, inp, t_end, ev_t, ev_kind, ev_leg, ev_n, ev_counts, 
                 lam_end = 0.0
                 for j in range(3):
                     if prev_s1[j] < 0.0:
-                        xj = P[I_LEG + 2 * j]
-                        yj = P[I_LEG + 2 * j + 1]
                         v_end = math.sqrt(ref[2 * j] ** 2 + ref[2 * j + 1] ** 2) + \
                             prev_s1[j] * h
-                        k_j = c[j] * (1.0 / P[I_MH] + (xj * xj + yj * yj) / P[I_IROT])
-                        lam_end = max(lam_end, k_j / v_end if v_end > 0.0 else math.inf)
+                        lam_end = max(lam_end, _leg_decay(P, c, j, v_end))
                 if h * lam_end > STIFF_RK4:
                     ref[11] = 1.0
             if stopped:
