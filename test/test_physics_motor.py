@@ -117,20 +117,44 @@ def test_motor_torque_and_acceleration_kernels(params, P):
     rng = np.random.default_rng(4)
     for _ in range(50):
         th, w, V = rng.uniform(-7, 7), rng.uniform(-1500, 1500), rng.uniform(-2, 2)
+        Vs, Vc = rng.uniform(-0.3, 0.3, size=2)
         T = mo.motor_torque(P, w, V)
         assert T == pytest.approx(m.k_T * (V - m.k_T * w) / m.R, rel=1e-14, abs=1e-20)
-        a = mo.motor_acceleration(P, th, w, V, False)
+        a = mo.motor_acceleration(P, th, w, V, 0.0, 0.0, False)
         expected = (T - p.m * p.g * p.r * math.sin(th) - m.c * math.copysign(1.0, w)
                     - m.b * w) / m.J
         assert a == pytest.approx(expected, rel=1e-9, abs=1e-6)
-        assert mo.motor_acceleration(P, th, w, V, True) == 0.0
+        # angle-locked terms: Eq. 11 at the voltage V + Vs sin(theta) + Vc cos(theta)
+        v_th = V + Vs * math.sin(th) + Vc * math.cos(th)
+        assert mo.applied_voltage(th, V, Vs, Vc) == pytest.approx(v_th, rel=1e-14)
+        a = mo.motor_acceleration(P, th, w, V, Vs, Vc, False)
+        expected = (mo.motor_torque(P, w, v_th) - p.m * p.g * p.r * math.sin(th)
+                    - m.c * math.copysign(1.0, w) - m.b * w) / m.J
+        assert a == pytest.approx(expected, rel=1e-9, abs=1e-6)
+        assert mo.motor_acceleration(P, th, w, V, Vs, Vc, True) == 0.0
 
 
 def test_motor_drive_at_rest(params, P):
     m, p = params.motor, params.platform
-    assert mo.motor_drive(P, 0.0, 0.8) == pytest.approx(m.c, rel=1e-12)
-    assert mo.motor_drive(P, math.pi / 2, 1.0) == pytest.approx(
+    assert mo.motor_drive(P, 0.0, 0.8, 0.0, 0.0) == pytest.approx(m.c, rel=1e-12)
+    assert mo.motor_drive(P, math.pi / 2, 1.0, 0.0, 0.0) == pytest.approx(
         m.k_T / m.R - p.m * p.g * p.r, rel=1e-12)
+    assert mo.motor_drive(P, 0.0, 0.8, 0.5, 0.2) == pytest.approx(
+        m.k_T / m.R * 1.0, rel=1e-12)
+
+
+def test_gravity_compensation_voltage_cancels_the_gravity_torque(params, P):
+    """(k_T/R) V_s sin(theta) = m g r sin(theta): the drive no longer depends on theta."""
+    m, p = params.motor, params.platform
+    Vs = mo.gravity_compensation_voltage(params)
+    assert Vs == pytest.approx(m.R / m.k_T * p.m * p.g * p.r, rel=1e-15)
+    assert Vs == pytest.approx(0.12728, rel=1e-4)     # Table 1-2 values
+    for th in np.linspace(-7.0, 7.0, 29):
+        assert mo.motor_drive(P, th, 1.1, Vs, 0.0) == pytest.approx(m.k_T / m.R * 1.1,
+                                                                    rel=1e-12)
+        a = mo.motor_acceleration(P, th, 1000.0, 1.1, Vs, 0.0, False)
+        assert a == pytest.approx(mo.motor_acceleration(P, 0.0, 1000.0, 1.1, 0.0, 0.0, False),
+                                  rel=1e-9)
 
 
 # --- inside the simulator -------------------------------------------------------------------

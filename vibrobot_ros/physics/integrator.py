@@ -119,13 +119,20 @@ RADAU_C = np.array([RC1, RC2, 1.0])
 
 
 @jit
+def _drive(P, y, inp, i):
+    """Return the starting torque of motor i at rest (motor_drive with its input of inp)."""
+    return motor_drive(P, y[TH + i], inp[i], inp[3 + i], inp[6 + i])
+
+
+@jit
 def _motor_accels(P, th, om, ist, inp, al):
     """Motor accelerations: the ideal input, or Eq. 11 for voltage input."""
     for i in range(3):
         if ist[I_INPUT] == INPUT_IDEAL:
             al[i] = inp[i]
         else:
-            al[i] = motor_acceleration(P, th[i], om[i], inp[i], ist[I_STUCK + i] != 0)
+            al[i] = motor_acceleration(P, th[i], om[i], inp[i], inp[3 + i], inp[6 + i],
+                                       ist[I_STUCK + i] != 0)
 
 
 @jit
@@ -152,25 +159,26 @@ def _motor_at(P, y0, ist, inp, tau, th, om, al):
             om[i] = 0.0
             al[i] = 0.0
             continue
-        V = inp[i]
+        V, Vs, Vc = inp[i], inp[3 + i], inp[6 + i]
         # the Coulomb torque keeps the branch of the step start, so that a stop
         # inside the step is a smooth zero of omega for the motor-stop guard
-        sense = motor_sense(P, t0, w0, V)
-        a1 = motor_acceleration_on(P, t0, w0, V, sense)
+        sense = motor_sense(P, t0, w0, V, Vs, Vc)
+        a1 = motor_acceleration_on(P, t0, w0, V, Vs, Vc, sense)
         if tau == 0.0:
             # the state itself (what the RK4 formulas below give for tau = 0)
             th[i] = t0
             om[i] = w0
             al[i] = a1
             continue
-        a2 = motor_acceleration_on(P, t0 + 0.5 * tau * w0, w0 + 0.5 * tau * a1, V, sense)
-        a3 = motor_acceleration_on(P, t0 + 0.5 * tau * (w0 + 0.5 * tau * a1),
-                                   w0 + 0.5 * tau * a2, V, sense)
-        a4 = motor_acceleration_on(P, t0 + tau * (w0 + 0.5 * tau * a2), w0 + tau * a3, V,
+        a2 = motor_acceleration_on(P, t0 + 0.5 * tau * w0, w0 + 0.5 * tau * a1, V, Vs, Vc,
                                    sense)
+        a3 = motor_acceleration_on(P, t0 + 0.5 * tau * (w0 + 0.5 * tau * a1),
+                                   w0 + 0.5 * tau * a2, V, Vs, Vc, sense)
+        a4 = motor_acceleration_on(P, t0 + tau * (w0 + 0.5 * tau * a2), w0 + tau * a3, V,
+                                   Vs, Vc, sense)
         th[i] = t0 + tau * w0 + tau * tau / 6.0 * (a1 + a2 + a3)
         om[i] = w0 + tau / 6.0 * (a1 + 2.0 * a2 + 2.0 * a3 + a4)
-        al[i] = motor_acceleration_on(P, th[i], om[i], V, sense)
+        al[i] = motor_acceleration_on(P, th[i], om[i], V, Vs, Vc, sense)
 
 
 @jit
@@ -799,7 +807,7 @@ def _set_reference(P, mode, y, ist, inp, ref):
         if y[OM + i] != 0.0:
             ref[7 + i] = 1.0 if y[OM + i] > 0.0 else -1.0
         else:
-            ref[7 + i] = 1.0 if motor_drive(P, y[TH + i], inp[i]) > 0.0 else -1.0
+            ref[7 + i] = 1.0 if _drive(P, y, inp, i) > 0.0 else -1.0
 
 
 @jit
@@ -1099,7 +1107,7 @@ def _resolve(P, y, ist, inp, aux, t, h, g, ref, ev_t, ev_kind, ev_leg, ev_n, ev_
         for i in range(3):
             if g[G_MOT + i] <= 0.0 and ist[I_STUCK + i] == 0:
                 y[OM + i] = 0.0
-                if abs(motor_drive(P, y[TH + i], inp[i])) <= P[I_C]:
+                if abs(_drive(P, y, inp, i)) <= P[I_C]:
                     ist[I_STUCK + i] = 1
                 _log_event(t, EV_MOTOR_STOP, i, ev_t, ev_kind, ev_leg, ev_n, ev_counts)
     if mode == TIPPED:
@@ -1338,7 +1346,8 @@ def advance(P, y, ist, aux, inp, t_end, ev_t, ev_kind, ev_leg, ev_n, ev_counts, 
     """
     Integrate the platform in place from aux[A_T] to t_end; return a status code.
 
-    Inputs inp: motor accelerations [rad/s^2] (ideal speeds) or voltages [V].
+    Inputs inp (9,): motor accelerations [rad/s^2] (ideal speeds; the rest 0)
+    or voltages V, V_s, V_c [V] of D, E, F (the angle-locked terms in inp[3:9]).
     Events go to the ring buffer (ev_t, ev_kind, ev_leg) with totals in ev_n
     and per-kind counts in ev_counts; revolutions of motor ist[I_REF] to cyc.
     ws: workspace from new_workspace().  Sample times smp_t (increasing, may be
@@ -1376,7 +1385,7 @@ def advance(P, y, ist, aux, inp, t_end, ev_t, ev_kind, ev_leg, ev_n, ev_counts, 
     # motors that were stuck may start under a new voltage
     if ist[I_INPUT] == INPUT_VOLTAGE:
         for i in range(3):
-            if ist[I_STUCK + i] != 0 and abs(motor_drive(P, y[TH + i], inp[i])) > P[I_C]:
+            if ist[I_STUCK + i] != 0 and abs(_drive(P, y, inp, i)) > P[I_C]:
                 ist[I_STUCK + i] = 0
                 y[OM + i] = 0.0
                 _log_event(aux[A_T], EV_MOTOR_START, i, ev_t, ev_kind, ev_leg, ev_n, ev_counts)

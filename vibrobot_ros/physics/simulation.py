@@ -19,7 +19,7 @@ import numpy as np
 
 from . import integrator as K
 from .model import build_parameter_vector, LEG_NAMES, MOTOR_NAMES
-from .motor import motor_torque
+from .motor import applied_voltage, motor_torque
 
 __all__ = [
     'LegReport', 'PlatformSimulator', 'SimulationError', 'SimulationResult', 'simulate',
@@ -153,7 +153,7 @@ class PlatformSimulator:
         self._y[K.TH:K.TH + 3] = phases
         self._aux[K.A_SPC] = self._steps_per_cycle
         self._aux[K.A_HMAX] = self._max_step
-        self._inp = np.zeros(3)
+        self._inp = np.zeros(9)
         self._ev_n = np.zeros(2, dtype=np.int64)
         self._ev_counts = np.zeros(K.N_EVENT_KINDS, dtype=np.int64)
         self._ev_read = 0
@@ -253,24 +253,40 @@ class PlatformSimulator:
         alpha = _vector3('alpha', alpha)
         self._ist[K.I_INPUT] = K.INPUT_IDEAL
         self._y[K.OM:K.OM + 3] = omega
-        self._inp[:] = alpha
+        self._inp[:3] = alpha
+        self._inp[3:] = 0.0
         self._ist[K.I_STUCK:K.I_STUCK + 3] = 0
         self._update_scale()
 
-    def set_voltages(self, volts):
-        """Drive the motors by voltage through the DC motor model (Eq. 10-11) [V]."""
+    def set_voltages(self, volts, sin_term=(0.0, 0.0, 0.0), cos_term=(0.0, 0.0, 0.0)):
+        """
+        Drive the motors by voltage through the DC motor model (Eq. 10-11) [V].
+
+        Motor i gets volts[i] + sin_term[i] sin(theta_i) + cos_term[i] cos(theta_i)
+        (angle-locked terms, as a motor board applies them from its angle
+        sensor; see :func:`~.motor.gravity_compensation_voltage`).
+        """
         volts = _vector3('voltages', volts)
+        sin_term = _vector3('sin_term', sin_term)
+        cos_term = _vector3('cos_term', cos_term)
         if self._ist[K.I_INPUT] != K.INPUT_VOLTAGE:
             self._ist[K.I_INPUT] = K.INPUT_VOLTAGE
             for i in range(3):  # a motor at rest starts stuck; advance() frees it
                 self._ist[K.I_STUCK + i] = 1 if self._y[K.OM + i] == 0.0 else 0
-        self._inp[:] = volts
+        self._inp[:3] = volts
+        self._inp[3:6] = sin_term
+        self._inp[6:] = cos_term
         self._update_scale()
 
     @property
     def inputs(self):
-        """Current input: accelerations [rad/s^2] (omega mode) or voltages [V]."""
-        return self._inp.copy()
+        """Current input: accelerations [rad/s^2] (omega mode) or voltages [V] of D, E, F."""
+        return self._inp[:3].copy()
+
+    @property
+    def angle_terms(self):
+        """Angle-locked voltage terms (sin_term, cos_term), each (3,) [V] (zeros in omega mode)."""
+        return self._inp[3:6].copy(), self._inp[6:].copy()
 
     def set_reference_motor(self, index):
         """Log the pose at every revolution of motor ``index`` (0-2 for D-F)."""
@@ -358,8 +374,11 @@ class PlatformSimulator:
         mo, p = self.params.motor, self.params.platform
         th, om = self._y[K.TH:K.TH + 3], self._y[K.OM:K.OM + 3]
         if self.input_mode == 'voltage':
-            return np.array([motor_torque(self._P, om[i], self._inp[i]) for i in range(3)])
-        al = self._inp
+            inp = self._inp
+            return np.array([motor_torque(self._P, om[i],
+                                          applied_voltage(th[i], inp[i], inp[3 + i], inp[6 + i]))
+                             for i in range(3)])
+        al = self._inp[:3]
         return (mo.J * al + p.m * p.g * p.r * np.sin(th) + mo.c * np.sign(om) + mo.b * om)
 
 
