@@ -10,7 +10,9 @@ from vibrobot_ros.control import (
     classify_pattern, ControllerConfig, MotorController, RevolutionAverager,
 )
 from vibrobot_ros.params import load_params
-from vibrobot_ros.physics.motor import steady_state_speed, voltage_for_speed
+from vibrobot_ros.physics.motor import (
+    gravity_compensation_voltage, steady_state_speed, voltage_for_speed,
+)
 from vibrobot_ros.physics.simulation import PlatformSimulator
 
 RPM = 2.0 * math.pi / 60.0
@@ -56,6 +58,7 @@ def closed_loop(params, target, duration, plant_params=None, config=None,
     command = command or ctrl.command_omega
     report = command(target, t=0.0)
     t_dense, th_dense, out, tick_t, omega_dense = [0.0], [np.zeros(3)], [], [], [np.zeros(3)]
+    terms = []
     for k in range(int(round(duration / DT))):
         t = k * DT
         if resend and k:
@@ -64,8 +67,9 @@ def closed_loop(params, target, duration, plant_params=None, config=None,
         t_m, th_m, om_m = measured[max(0, len(measured) - 1 - feedback_delay)]
         v = ctrl.update(t, th_m, om_m, measured_t=t_m)
         out.append(v)
+        terms.append(ctrl.angle_terms)
         tick_t.append(t)
-        sim.set_voltages(v)
+        sim.set_voltages(v, *ctrl.angle_terms)   # as the board applies them
         times = t + DT * np.arange(1, SUB + 1) / SUB
         states = sim.advance_sampled(times)
         t_dense.extend(times)
@@ -73,6 +77,7 @@ def closed_loop(params, target, duration, plant_params=None, config=None,
         omega_dense.extend(states[:, 9:12])
     return {'t': np.array(t_dense), 'theta': np.array(th_dense),
             'omega': np.array(omega_dense), 'V': np.array(out), 'tick': np.array(tick_t),
+            'terms': np.array(terms),
             'report': report, 'ctrl': ctrl, 'sim': sim}
 
 
@@ -105,16 +110,59 @@ def test_omega_target_settles_within_one_percent(translation_run, motor):
     assert np.sign(translation_run['omega'][-1, motor]) == np.sign(motor - 1)
 
 
-def test_instantaneous_speed_ripples_but_average_is_tracked(translation_run):
-    # Eq. 11's m g r sin(theta) term: the speed ripples within each revolution; the
-    # controller's own revolution average (not the ripple) sits on the target.
-    t, omega = translation_run['t'], np.abs(translation_run['omega'][:, 2])
-    late = omega[t > 0.6]
-    ripple = (late.max() - late.min()) / 2.0 / W_TARGET
-    assert 0.002 < ripple < 0.02
-    avg = translation_run['ctrl'].average_speed
+def _late_ripple(run, motor, target, after):
+    """Half the peak-to-peak instantaneous |speed| after ``after`` s, relative to the target."""
+    late = np.abs(run['omega'][:, motor])[run['t'] > after]
+    return (late.max() - late.min()) / 2.0 / target
+
+
+@pytest.fixture(scope='module')
+def uncompensated_run(params):
+    return closed_loop(params, (-W_TARGET, 0.0, W_TARGET), duration=1.0,
+                       config=ControllerConfig(gravity_compensation=0.0))
+
+
+def test_without_compensation_the_speed_ripples_but_average_is_tracked(uncompensated_run):
+    # Eq. 11's m g r sin(theta) term alone: the speed ripples within each revolution by
+    # about (g / r) / omega^2; the controller's own revolution average (not the ripple)
+    # sits on the target.
+    run = uncompensated_run
+    assert np.all(run['terms'] == 0.0)
+    assert 0.002 < _late_ripple(run, 2, W_TARGET, 0.7) < 0.02
+    avg = run['ctrl'].average_speed
     np.testing.assert_allclose(np.abs(avg[[0, 2]]), W_TARGET, rtol=2e-3)
     assert avg[1] == 0.0
+
+
+def test_gravity_compensation_takes_what_the_voltage_leaves(translation_run, uncompensated_run,
+                                                            params):
+    # At 10,218 rpm Eq. 11 needs 1.413 V: the 1.5 V limit leaves 0.087 V for the
+    # angle-locked term, 68 % of the 0.127 V that cancels the gravity torque; the
+    # ripple falls by that fraction.
+    sin_term, cos_term = translation_run['terms'][-1]
+    V = translation_run['V'][-1]
+    vg = gravity_compensation_voltage(params)
+    room = 1.5 - np.abs(V[[0, 2]])
+    assert np.all(room < vg)
+    np.testing.assert_allclose(sin_term[[0, 2]], room, rtol=1e-12)
+    assert sin_term[1] == 0.0 and np.all(cos_term == 0.0)
+    ratio = (_late_ripple(translation_run, 2, W_TARGET, 0.8)
+             / _late_ripple(uncompensated_run, 2, W_TARGET, 0.7))
+    assert ratio == pytest.approx(1.0 - room[1] / vg, abs=0.06)
+    avg = translation_run['ctrl'].average_speed
+    np.testing.assert_allclose(np.abs(avg[[0, 2]]), W_TARGET, rtol=2e-3)
+
+
+def test_full_gravity_compensation_flattens_the_in_revolution_ripple(params):
+    # A 1.6 V supply leaves room for the whole (R/k_T) m g r term at 10,218 rpm: the
+    # speed within a revolution is then constant but for the PI's small corrections.
+    run = closed_loop(params, (-W_TARGET, 0.0, W_TARGET), duration=1.0,
+                      config=ControllerConfig(voltage_limit=1.6))
+    sin_term, _ = run['terms'][-1]
+    vg = gravity_compensation_voltage(params)
+    np.testing.assert_allclose(sin_term, [vg, 0.0, vg], rtol=1e-12)
+    assert _late_ripple(run, 2, W_TARGET, 0.7) < 2e-4
+    np.testing.assert_allclose(np.abs(run['ctrl'].average_speed[[0, 2]]), W_TARGET, rtol=2e-3)
 
 
 def test_motor_e_stays_off_and_platform_does_not_tip(translation_run):
@@ -124,8 +172,10 @@ def test_motor_e_stays_off_and_platform_does_not_tip(translation_run):
 
 def test_voltage_never_exceeds_limit_and_ramp_is_respected(translation_run, params):
     V = translation_run['V']
+    sin_term = translation_run['terms'][:, 0]
     cfg = translation_run['ctrl'].config
-    assert np.max(np.abs(V)) <= cfg.voltage_limit + 1e-12
+    assert np.max(np.abs(V) + np.abs(sin_term)) <= cfg.voltage_limit + 1e-12
+    assert np.max(np.abs(np.diff(sin_term, axis=0))) <= cfg.ramp_rate * DT + 1e-12
     # Start-up saturates at the steady-state voltage of the translation speed limit.
     cap = voltage_for_speed(params.motor, translation_run['ctrl'].speed_limit('translation'))
     assert cap < cfg.voltage_limit
@@ -352,12 +402,57 @@ def test_bad_times_and_measurements_raise(params):
     ('voltage_limit', -0.1), ('voltage_limit', math.nan), ('speed_margin', 1.0),
     ('speed_margin', -0.01), ('ramp_rate', 0.0), ('ramp_rate', math.inf),
     ('command_timeout', 0.0), ('tracking_time_constant', -1.0), ('voltage_limit', 'x'),
+    ('gravity_compensation', -0.1), ('gravity_compensation', 2.0),
 ])
 def test_config_validation(field, value):
     with pytest.raises(ValueError, match=field):
         ControllerConfig(**{field: value})
     with pytest.raises(ValueError, match='unknown'):
         ControllerConfig().replace(gain=1.0)
+
+
+def test_voltage_command_angle_terms_pass_through_within_the_peak_limit(params):
+    ctrl = MotorController(params)
+    report = ctrl.command_voltage([1.2, 0.0, -1.0], t=0.0, sin_term=[0.1, 0.05, 0.6],
+                                  cos_term=[0.0, 0.0, 0.8])
+    # F: |V| 1.0 leaves 0.5 V of the 1.5 V limit for an amplitude of 1.0 V: halved.
+    assert report.clamped == (False, False, True)
+    assert 'angle terms of amplitude 1 V scaled to 0.5 V' in report.message
+    for k in range(200):
+        v = ctrl.update(k * DT)
+    sin_term, cos_term = ctrl.angle_terms
+    np.testing.assert_allclose(v, [1.2, 0.0, -1.0])
+    np.testing.assert_allclose(sin_term, [0.1, 0.05, 0.3])
+    np.testing.assert_allclose(cos_term, [0.0, 0.0, 0.4])
+    assert np.max(np.abs(v) + np.hypot(sin_term, cos_term)) <= 1.5 + 1e-12
+    # a plain voltage command drops them (ramped), a stop at once
+    ctrl.command_voltage([1.2, 0.0, -1.0], t=0.4)
+    ctrl.update(0.4)
+    np.testing.assert_allclose(ctrl.angle_terms[0], [0.06, 0.01, 0.26])
+    ctrl.stop()
+    assert not np.any(ctrl.angle_terms) and not np.any(ctrl.update(0.402))
+
+
+def test_angle_terms_follow_the_omega_command_and_the_watchdog(params):
+    ctrl = MotorController(params, ControllerConfig(command_timeout=0.5))
+    vg = gravity_compensation_voltage(params)
+    ctrl.command_omega([-950.0, 0.0, 950.0], t=0.0)
+    for k in range(100):
+        ctrl.update(k * DT)
+    # 950 rad/s needs 1.31 V: room for the whole term; motor E (0 rad/s) gets none
+    assert np.max(np.abs(ctrl.output)) == pytest.approx(voltage_for_speed(params.motor, 950.0))
+    assert voltage_for_speed(params.motor, 950.0) + vg < 1.5
+    np.testing.assert_allclose(ctrl.angle_terms[0], [vg, 0.0, vg], rtol=1e-12)
+    np.testing.assert_array_equal(ctrl.angle_terms[1], 0.0)
+    with pytest.raises(ValueError, match='gravity_compensation'):
+        ControllerConfig(gravity_compensation=math.nan)
+    ctrl.configure(ControllerConfig(command_timeout=0.5, gravity_compensation=0.5))
+    for k in range(5):     # ramped down at 20 V/s
+        ctrl.update(0.2 + k * DT)
+    np.testing.assert_allclose(ctrl.angle_terms[0], [0.5 * vg, 0.0, 0.5 * vg], rtol=1e-12)
+    ctrl.update(0.6)   # no command for 0.6 s: the watchdog
+    assert ctrl.watchdog_tripped
+    assert not np.any(ctrl.angle_terms)
 
 
 def test_zero_target_gives_zero_volts_and_no_feedback_gives_feed_forward(params):

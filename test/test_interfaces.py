@@ -33,7 +33,8 @@ def _share(package, *parts):
 
 
 @pytest.mark.parametrize('cls, fields', [
-    (MotorCommand, {'header': 'std_msgs/Header', 'mode': 'uint8', 'value': 'double[3]'}),
+    (MotorCommand, {'header': 'std_msgs/Header', 'mode': 'uint8', 'value': 'double[3]',
+                    'sin_term': 'double[3]', 'cos_term': 'double[3]'}),
     (LegForces, {'header': 'std_msgs/Header', 'normal': 'double[3]',
                  'friction': 'geometry_msgs/Vector3[3]', 'sliding': 'boolean[3]',
                  'state': 'uint8', 'mode': 'string'}),

@@ -28,7 +28,7 @@ from vibrobot_ros.analysis import omega_tip
 from vibrobot_ros.nodes.common import DEFAULT_QOS, MOTOR_NAMES
 from vibrobot_ros.nodes.driver import DriverNode
 from vibrobot_ros.params import load_params
-from vibrobot_ros.physics.motor import voltage_for_speed
+from vibrobot_ros.physics.motor import gravity_compensation_voltage, voltage_for_speed
 from vibrobot_ros.physics.simulation import PlatformSimulator
 
 RPM = 2.0 * math.pi / 60.0
@@ -93,9 +93,13 @@ class Harness:
     def spin_for(self, duration, every=None):
         self.spin_until(lambda: False, timeout=duration, every=every)
 
-    def command(self, values, mode=MotorCommand.VOLTAGE):
+    def command(self, values, mode=MotorCommand.VOLTAGE, sin_term=None, cos_term=None):
         msg = MotorCommand(mode=mode)
         msg.value = values  # no field checks in Kilted: whatever the caller gives
+        if sin_term is not None:
+            msg.sin_term = sin_term
+        if cos_term is not None:
+            msg.cos_term = cos_term
         self.command_pub.publish(msg)
 
     def output(self):
@@ -201,7 +205,14 @@ def test_bad_commands_are_rejected_and_the_last_output_kept(make):
         MotorCommand(value=[0.5, 5e-324, 0.0]))), 'value[1]')
     # a message object whose array has the wrong length (no field checks in Kilted)
     bad(lambda: node.handle_motor_command(MotorCommand(value=[0.5, 0.5])), 'value')
-    assert node.rejected_count == rejected + 7
+    # angle-locked terms: finite, and only in VOLTAGE mode
+    bad(lambda: h.command(good, sin_term=[0.0, math.nan, 0.0]), 'sin_term[1]')
+    bad(lambda: h.command(good, cos_term=[0.0, 0.0, -math.inf]), 'cos_term[2]')
+    bad(lambda: h.command([-900.0, 0.0, 900.0], mode=MotorCommand.OMEGA,
+                          sin_term=[0.1, 0.0, 0.1]), 'sin_term')
+    bad(lambda: node.motor_command_callback(serialize_message(
+        MotorCommand(value=[0.5, 0.0, 0.0], sin_term=[0.1, 1e-310, 0.0]))), 'sin_term[1]')
+    assert node.rejected_count == rejected + 11
     # still publishing the last safe output
     n = len(h.outputs)
     assert h.spin_until(lambda: len(h.outputs) > n + 20)
@@ -249,7 +260,8 @@ def test_omega_closed_loop_through_topics(make):
     log = []
 
     def plant(msg):
-        sim.set_voltages(np.array(msg.value))
+        sim.set_voltages(np.array(msg.value), np.array(msg.sin_term),
+                         np.array(msg.cos_term))
         sim.advance_to(min(time.monotonic() - t0, sim.t + 0.02))
         log.append((sim.t, sim.motor_angles))
         h.joint_pub.publish(joint_state(sim.t, sim.motor_angles, sim.motor_speeds,
@@ -269,6 +281,24 @@ def test_omega_closed_loop_through_topics(make):
     np.testing.assert_allclose(np.abs(speed[[0, 2]]), w, rtol=0.01)
     np.testing.assert_allclose(np.abs(h.output()[[0, 2]]), voltage_for_speed(PARAMS.motor, w),
                                rtol=0.02)
+    # the output carries the gravity compensation: (R/k_T) m g r, or what the 1.5 V
+    # limit leaves of it (Eq. 11); motor E, commanded 0, gets none
+    last = h.outputs[-1]
+    room = 1.5 - np.abs(np.array(last.value))
+    np.testing.assert_allclose(np.array(last.sin_term)[[0, 2]], np.minimum(
+        gravity_compensation_voltage(PARAMS), room[[0, 2]]), rtol=1e-9)
+    assert last.sin_term[1] == 0.0 and not np.any(last.cos_term)
+
+
+def test_voltage_command_angle_terms_reach_the_output(make):
+    h = make(ramp_rate_v_per_s=1000.0, command_timeout_s=5.0)
+
+    def send():
+        h.command([1.0, 0.0, -1.0], sin_term=[0.1, 0.0, 0.2], cos_term=[0.0, 0.05, 0.0])
+    assert h.spin_until(lambda: h.outputs and np.allclose(h.outputs[-1].sin_term,
+                                                          [0.1, 0.0, 0.2]), every=send)
+    np.testing.assert_allclose(h.outputs[-1].cos_term, [0.0, 0.05, 0.0])
+    np.testing.assert_allclose(h.output(), [1.0, 0.0, -1.0])
 
 
 def test_fake_joint_states_feed_the_speed_loop(make):

@@ -28,6 +28,7 @@ from vibrobot_ros.analysis import omega_tip, x_total
 from vibrobot_ros.nodes.common import DEFAULT_QOS, RANGE_HIGH_FINITE
 from vibrobot_ros.nodes.simulator import SimulatorNode
 from vibrobot_ros.params import load_params, PARAMETER_SCHEMA
+from vibrobot_ros.physics.motor import gravity_compensation_voltage, steady_state_speed
 
 RPM = 2.0 * math.pi / 60.0
 W = 10218.0 * RPM           # the paper's locomotion example (Sec. 7.2)
@@ -243,6 +244,38 @@ def test_voltage_input_spins_motors_up_to_nominal_speed(make):
     speed = np.mean([m.velocity[2] for m in joints[-20:]])
     assert speed == pytest.approx(10000.0 * RPM, rel=0.05)  # Table 1: 10,000 rpm at 1.4 V
     assert joints[-1].velocity[0] < 0 and joints[-1].velocity[1] == 0.0
+
+
+def test_voltage_angle_terms_apply_as_the_board_applies_them(make):
+    # The driver's gravity compensation, sin_term = (R/k_T) m g r: Eq. 11's gravity
+    # torque cancels and the speed within a revolution is flat.  Bad terms are refused.
+    h = make()
+    joints = h.subscribe('/joint_states', JointState)
+    h.wait_for_command_subscriber()
+    vg = gravity_compensation_voltage(PARAMS)
+    msg = MotorCommand(mode=MotorCommand.VOLTAGE, value=[0.0, 0.0, 1.3],
+                       sin_term=[0.0, 0.0, vg])
+    h.command_pub.publish(msg)
+    assert h.spin_until(lambda: joints and joints[-1].velocity[2] > 1.0)
+    h.wait_sim_time(joints, stamp(joints[-1]) + 0.5)
+    sin_term, cos_term = h.node._sim.angle_terms
+    np.testing.assert_allclose(sin_term, [0.0, 0.0, vg])
+    speeds = np.array([m.velocity[2] for m in joints[-60:]])     # 1 kHz: ~9 revolutions
+    w = steady_state_speed(PARAMS.motor, 1.3)
+    assert np.ptp(speeds) / 2.0 / w < 2e-4
+    # effort: k_T i at the applied voltage 1.3 + vg sin(theta) (Eq. 10)
+    last = joints[-1]
+    volts = 1.3 + vg * math.sin(last.position[2])
+    assert last.effort[2] == pytest.approx(
+        PARAMS.motor.k_T * (volts - PARAMS.motor.k_T * last.velocity[2]) / PARAMS.motor.R,
+        rel=1e-9)
+    rejected = h.node._rejected
+    for field, bad in (('sin_term', [math.nan, 0.0, 0.0]), ('cos_term', [0.0, 30.0, 0.0])):
+        msg = MotorCommand(mode=MotorCommand.VOLTAGE, value=[0.0, 0.0, 1.3])
+        setattr(msg, field, bad)
+        h.node.voltage_command_callback(msg)
+    assert h.node._rejected == rejected + 2
+    np.testing.assert_allclose(h.node._sim.angle_terms[0], [0.0, 0.0, vg])
 
 
 def test_reset_returns_to_pose_with_motors_stopped(make):

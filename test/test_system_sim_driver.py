@@ -2,20 +2,23 @@
 System test: ``vibrobot-simulator`` and ``vibrobot-driver`` as two processes, as a user runs them.
 
 The simulator takes voltages only (its default ``motor_input``), exactly the
-form the driver would send to the real motors.  A test-side node sends
-/motor_command and reads /odom and /joint_states, all over DDS on localhost
-on this module's ROS_DOMAIN_ID.  Checks (issue 3): an OMEGA command of
-D = -10,218 rpm, F = +10,218 rpm through the driver moves /odom along +x at
-the rate the physics core predicts for the voltages the driver sends
-(+-5 % over 1 s of simulated time after settling), which is 5-12 % below the
-constant-speed analytic x_total: with voltage-driven motors the eccentric
-mass's gravity torque ripples the speed by ~0.5 % within each revolution
-(Eq. 11), and the net step, a small difference of large forward and reverse
-excursions, is sensitive to that; 9,400 rpm (closed orbit) gives no net
-motion (beyond the same ripple's ~1 % of the excursion per cycle); a VOLTAGE
-command reaches the steady speed of Eq. 11; NaN and out-of-range commands are
-rejected while both nodes keep running; the driver's watchdog stops the
-motors; killing the driver stops them too (the simulator's own watchdog).
+form the driver would send to the real motors: the voltages and their
+angle-locked terms, which the motor board (here the simulator) applies as
+V + sin_term sin(theta).  A test-side node sends /motor_command and reads
+/odom and /joint_states, all over DDS on localhost on this module's
+ROS_DOMAIN_ID.  Checks (issue 3): an OMEGA command of D = -10,218 rpm,
+F = +10,218 rpm through the driver moves /odom along +x at the step rate the
+analytic x_total predicts (Eq. 39, +-5 % over 1 s of simulated time after
+settling), and at the rate the physics core predicts for the voltages and
+terms the driver sends.  The driver's gravity compensation makes that hold:
+without it the eccentric mass's gravity torque ripples the speed by ~0.5 %
+within each revolution (Eq. 11) and the net step, a small difference of large
+forward and reverse excursions, comes out 5-8 % short; at 10,218 rpm the 1.5 V
+limit leaves room for 68 % of the term, which leaves ~2.4 %.  9,400 rpm
+(closed orbit) gives no net motion; a VOLTAGE command reaches the steady speed
+of Eq. 11; NaN and out-of-range commands are rejected while both nodes keep
+running; the driver's watchdog stops the motors; killing the driver stops
+them too (the simulator's own watchdog).
 """
 
 import math
@@ -34,7 +37,7 @@ from vibrobot_interfaces.msg import MotorCommand
 from vibrobot_ros.analysis import x_total
 from vibrobot_ros.nodes.common import DEFAULT_QOS
 from vibrobot_ros.params import load_params
-from vibrobot_ros.physics.motor import steady_state_speed
+from vibrobot_ros.physics.motor import gravity_compensation_voltage, steady_state_speed
 from vibrobot_ros.physics.simulation import PlatformSimulator
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -43,6 +46,7 @@ CONFIG = os.path.join(ROOT, 'config', 'platform.yaml')
 RPM = 2.0 * math.pi / 60.0
 PARAMS = load_params(CONFIG)
 DISCOVERY_TIMEOUT = 25.0
+PARAMS_LIMIT = 1.5   # the driver's default voltage_limit [V] (Sec. 10: a 1.5 V cell)
 
 
 class Client(SystemClient):
@@ -53,8 +57,9 @@ class Client(SystemClient):
         self.pub = self.node.create_publisher(MotorCommand, '/motor_command', DEFAULT_QOS)
         self.joints, self.volts = [], []
         self.node.create_subscription(JointState, '/joint_states', self._joints, DEFAULT_QOS)
-        self.node.create_subscription(MotorCommand, '/motors/voltage_command',
-                                      lambda m: self.volts.append(tuple(m.value)), DEFAULT_QOS)
+        self.node.create_subscription(
+            MotorCommand, '/motors/voltage_command',
+            lambda m: self.volts.append((*m.value, *m.sin_term, *m.cos_term)), DEFAULT_QOS)
         # command: (mode, values), re-sent every COMMAND_PERIOD
 
     def _joints(self, msg):
@@ -123,17 +128,23 @@ def test_omega_command_moves_at_the_analytic_step_rate(graph):
     rows = np.array([r for r in client.odom if r[0] >= t0])
     dt = rows[-1, 0] - rows[0, 0]
     rate = (rows[-1, 1] - rows[0, 1]) / dt
-    # the core, run here with the mean voltages the driver sent in that second
-    volts = np.mean(np.array(client.volts[n_volts:]), axis=0)
+    # the issue's criterion: the step rate of the analytic x_total (Eq. 39)
+    ideal = x_total(PARAMS.platform, w) * w / (2 * math.pi)
+    assert rate == pytest.approx(ideal, rel=0.05), (rate, ideal)
+    # the core, run here with the mean voltages and angle terms the driver sent
+    sent = np.mean(np.array(client.volts[n_volts:]), axis=0)
+    volts, sin_term, cos_term = sent[0:3], sent[3:6], sent[6:9]
+    room = PARAMS_LIMIT - np.abs(volts[[0, 2]])
+    np.testing.assert_allclose(sin_term[[0, 2]], np.minimum(
+        gravity_compensation_voltage(PARAMS), room), rtol=1e-3)
+    assert sin_term[1] == 0.0 and not np.any(cos_term)
     core = PlatformSimulator(PARAMS)
-    core.set_voltages(volts)
+    core.set_voltages(volts, sin_term, cos_term)
     core.advance_to(0.6)
     x0 = core.pose[0]
     core.advance_to(1.6)
     expected = core.pose[0] - x0
-    assert rate == pytest.approx(expected, rel=0.05), (rate, expected, volts)
-    ideal = x_total(PARAMS.platform, w) * w / (2 * math.pi)
-    assert 0.85 * ideal < rate < ideal, (rate, ideal)   # speed ripple, see the docstring
+    assert rate == pytest.approx(expected, rel=0.05), (rate, expected, sent)
     assert abs(rows[-1, 2] - rows[0, 2]) < 0.02 * abs(rows[-1, 1] - rows[0, 1])
     speeds = client.mean_speeds(t0, rows[-1, 0])
     assert speeds[0] == pytest.approx(-w, rel=0.01)
@@ -151,7 +162,7 @@ def test_closed_orbit_gives_no_net_motion(graph):
     x = rows[:, 1]
     assert np.ptp(x) > 0.3e-6                 # it slides back and forth by ~0.9 um ...
     # ... with no net motion: a locomotion step would move ~170 * 0.58 um = 100 um in
-    # that second; the speed ripple leaves ~1 % of the excursion per cycle
+    # that second
     assert abs(x[-1] - x[0]) < 5e-6
     _reset_motion(client)
 

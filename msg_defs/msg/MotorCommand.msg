@@ -9,3 +9,12 @@ uint8 OMEGA=1             # `value` holds motor speeds [rad/s], signed by sense 
 
 uint8 mode                # VOLTAGE or OMEGA
 float64[3] value          # per motor, order D, E, F: volts [V] (VOLTAGE) or rad/s (OMEGA)
+
+# Angle-locked voltage terms [V], VOLTAGE mode only (all 0 in OMEGA mode). Motor i is driven
+# at value[i] + sin_term[i] * sin(theta_i) + cos_term[i] * cos(theta_i), where theta_i is its
+# shaft angle (the /joint_states position; 0 = eccentric mass at its lowest point, Eq. 11).
+# The motor board applies them from its angle sensor at its PWM rate. The driver sets
+# sin_term = (R / k_T) m g r, which cancels Eq. 11's gravity torque, so that the motor speed
+# does not ripple within a revolution. All 0: plain voltages.
+float64[3] sin_term
+float64[3] cos_term

@@ -13,6 +13,20 @@ Motor controller of the platform: voltage or speed commands to armature voltages
   omega_avg = 2 pi / (t_now - t(theta_now - 2 pi)), from the sampled angles
   (cubic Hermite interpolation between samples, using the sampled speeds), so
   the integral action drives the average, not the ripple, to the target.
+* **Gravity compensation** (OMEGA): the output carries the angle-locked
+  voltage term ``sin_term = gravity_compensation (R/k_T) m g r`` per running
+  motor (:attr:`MotorController.angle_terms`, MotorCommand.sin_term), which
+  the motor board applies as V + sin_term sin(theta) from its angle sensor.
+  It cancels Eq. 11's gravity torque, so the speed is constant within a
+  revolution, as the paper's cycle analysis (Sec. 5, x_total of Eq. 39)
+  assumes.  The term gets what the voltage leaves of ``voltage_limit``, so
+  near the limit the compensation is partial: at 10,218 rpm the 1.413 V of
+  Eq. 11 leave 0.087 V of the 1.5 V limit, 68 % of the 0.127 V.  Without it
+  (``gravity_compensation = 0``) the ripple above makes
+  the net step 5-8 % smaller than x_total at the same mean speed
+  (:mod:`vibrobot_ros.analysis.motor_ripple`), far faster (~170 Hz) than a
+  500 Hz loop of revolution averages can correct.  VOLTAGE commands may carry
+  their own angle terms; they pass through, limited.
 * **Phase lock** (OMEGA): motors commanded to the same |omega| are held in
   step, s_i theta_i equal for senses s_i (:meth:`MotorController.phase_errors`):
   the phasing the paper's patterns assume.  A motor ahead of the group's most
@@ -45,7 +59,9 @@ Limits, applied in this order:
    ``voltage_limit`` and to the steady-state voltage of that speed limit
    (Eq. 11), so a voltage command cannot drive the platform into tipping or
    hopping either.  Every clamp is returned in a :class:`CommandReport`.
-2. Output: ``|V| <= voltage_limit`` and ``|dV/dt| <= ramp_rate`` (both ways);
+2. Output: ``|V| <= voltage_limit`` and ``|dV/dt| <= ramp_rate`` for V and
+   the angle terms (both ways); the angle terms get what V leaves of the
+   limit, ``|V| + hypot(sin_term, cos_term) <= voltage_limit`` (the peak);
    in OMEGA mode also ``|V| <=`` the steady-state voltage of the pattern's
    speed limit (Eq. 11), so a transient overshoot of the speed loop cannot
    pass omega_tip / omega_hop either.
@@ -56,14 +72,16 @@ A motor commanded to 0 rad/s gets 0 V (it coasts to rest against its own
 friction; no active braking).  Time ``t`` is any monotonic clock in seconds.
 """
 
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, fields, replace
 import logging
 import math
 
 import numpy as np
 
 from ..analysis.critical_speeds import omega_hop, omega_sl, omega_tip, RPM
-from ..physics.motor import steady_state_speed, time_constant, voltage_for_speed
+from ..physics.motor import (
+    gravity_compensation_voltage, steady_state_speed, time_constant, voltage_for_speed,
+)
 
 __all__ = [
     'CommandReport', 'ControllerConfig', 'MotorController', 'PATTERNS', 'RevolutionAverager',
@@ -147,6 +165,9 @@ class ControllerConfig:
         the platform cannot move) until they are within it; 0 = off.
     sync_timeout: a group still not in step after this long [s] runs to its
         speed anyway (``MotorController.sync_timeouts`` counts it).
+    gravity_compensation: gain on the angle-locked sin(theta) term that
+        cancels Eq. 11's gravity torque in OMEGA mode, 1 = the model's
+        (R/k_T) m g r, 0 = off [-].
     """
 
     voltage_limit: float = 1.5
@@ -158,6 +179,7 @@ class ControllerConfig:
     phase_authority: float = 0.05
     sync_tolerance: float = 0.02
     sync_timeout: float = 2.0
+    gravity_compensation: float = 1.0
 
     # name -> (low, high, low inclusive, unit)
     RANGES = {
@@ -170,6 +192,7 @@ class ControllerConfig:
         'phase_authority': (0.0, 0.5, True, '-'),
         'sync_tolerance': (0.0, math.pi, True, 'rad'),
         'sync_timeout': (0.0, math.inf, False, 's'),
+        'gravity_compensation': (0.0, 2.0, True, '-'),
     }
 
     def __post_init__(self):
@@ -382,6 +405,11 @@ class RevolutionAverager:
         return t0 + 0.5 * (lo + hi) * h
 
 
+def _shrink(amplitude, room):
+    """Per-motor factors <= 1 that bring ``amplitude`` within ``room`` (both (3,), >= 0)."""
+    return np.where(amplitude > room, room / np.maximum(amplitude, 1e-300), 1.0)
+
+
 class MotorController:
     """
     Voltage / speed controller of motors D, E, F (see the module docstring).
@@ -415,6 +443,7 @@ class MotorController:
                                                float(omega_sl(params.platform, 'rotation')))
         motor = params.motor
         self._tau_m = time_constant(motor)
+        self._v_gravity = gravity_compensation_voltage(params)
         self._gain = (motor.k_T / motor.R) / (motor.k_T ** 2 / motor.R + motor.b)  # rad/s/V
 
     def configure(self, config=None, params=None):
@@ -490,6 +519,8 @@ class MotorController:
         self._mode = 'idle'
         self._target = np.zeros(3)
         self._output = np.zeros(3)
+        self._terms = np.zeros((2, 3))        # output sin_term, cos_term [V]
+        self._user_terms = np.zeros((2, 3))   # of the active VOLTAGE command
         self._integral = np.zeros(3)
         self._t_prev = None
         self._t_command = None
@@ -518,6 +549,16 @@ class MotorController:
     def output(self):
         """Voltages of the last :meth:`update` [V]."""
         return self._output.copy()
+
+    @property
+    def angle_terms(self):
+        """Angle-locked terms (sin_term, cos_term) of the last :meth:`update` [V], (3,) each."""
+        return self._terms[0].copy(), self._terms[1].copy()
+
+    @property
+    def gravity_voltage(self):
+        """The model's gravity-compensation amplitude (R/k_T) m g r [V] (Eq. 11)."""
+        return self._v_gravity
 
     @property
     def integral(self):
@@ -551,15 +592,42 @@ class MotorController:
         return float(t) - self._t_command
 
     # -- commands ------------------------------------------------------------
-    def command_voltage(self, volts, t=None):
+    def command_voltage(self, volts, t=None, sin_term=None, cos_term=None):
         """
         Apply armature voltages of D, E, F [V] (limited); return the :class:`CommandReport`.
 
         ``t``: time of the command for the watchdog (default: the time of the
-        next :meth:`update`).  Raises ValueError (command refused, the
-        previous one stays in force) for a wrong length or non-finite values.
+        next :meth:`update`).  ``sin_term``, ``cos_term``: angle-locked terms
+        [V] (see MotorCommand.msg; default 0), scaled down where
+        |V| + hypot(sin_term, cos_term) would exceed ``voltage_limit``.
+        Raises ValueError (command refused, the previous one stays in force)
+        for a wrong length or non-finite values.
         """
-        return self._command('voltage', _vector3('voltages', volts), t)
+        volts = _vector3('voltages', volts)
+        terms = np.zeros((2, 3))
+        if sin_term is not None:
+            terms[0] = _vector3('sin_term', sin_term)
+        if cos_term is not None:
+            terms[1] = _vector3('cos_term', cos_term)
+        report = self._command('voltage', volts, t)
+        cfg = self._config
+        amplitude = np.hypot(terms[0], terms[1])
+        room = np.maximum(cfg.voltage_limit - np.abs(report.applied), 0.0)
+        over = amplitude > room * (1.0 + 1e-12)
+        if np.any(over):
+            terms = terms * _shrink(amplitude, room)
+            clamped = list(report.clamped)
+            reasons = list(report.reasons)
+            for i in np.flatnonzero(over):
+                clamped[i] = True
+                reasons.append(f'motor {MOTORS[i]}: angle terms of amplitude '
+                               f'{amplitude[i]:.4g} V scaled to {room[i]:.4g} V (the peak '
+                               f'|V| + amplitude stays within the voltage limit '
+                               f'{cfg.voltage_limit:g} V)')
+            report = replace(report, clamped=tuple(clamped), reasons=tuple(reasons))
+            self._report = report
+        self._user_terms = terms
+        return report
 
     def command_omega(self, omega, t=None):
         """
@@ -574,6 +642,8 @@ class MotorController:
         self._mode = 'idle'
         self._target = np.zeros(3)
         self._output = np.zeros(3)
+        self._terms = np.zeros((2, 3))
+        self._user_terms = np.zeros((2, 3))
         self._integral = np.zeros(3)
         self._report = None
 
@@ -679,13 +749,19 @@ class MotorController:
             self._tripped = True
         if self._mode == 'idle':
             self._output = np.zeros(3)
+            self._terms = np.zeros((2, 3))
             return self._output.copy()
         if self._mode == 'voltage':
             desired = self._target.copy()
             error = np.zeros(3)
+            terms = self._user_terms.copy()
         else:
             desired, error = self._speed_loop()
+            terms = np.zeros((2, 3))
+            terms[0] = np.where(self._target != 0.0,
+                                cfg.gravity_compensation * self._v_gravity, 0.0)
         cap = cfg.voltage_limit
+        step = cfg.ramp_rate * dt
         if self._mode == 'omega':
             # Never more than the steady-state voltage of the pattern's speed limit: a
             # first-order motor driven below it approaches the limit from below, so no
@@ -698,8 +774,14 @@ class MotorController:
                                                        max(self._report.speed_limit - d, 0.0)))
                             for d in slow])
         limited = np.clip(desired, -cap, cap)
-        step = cfg.ramp_rate * dt
         out = self._output + np.clip(limited - self._output, -step, step)
+        # The angle terms get what the voltage leaves of the limit: the peak
+        # |V| + hypot(sin_term, cos_term) stays within voltage_limit (as the board
+        # clamps it).  Near the limit the gravity compensation is partial.
+        room = np.maximum(cfg.voltage_limit - np.abs(out), 0.0)
+        terms = terms * _shrink(np.hypot(terms[0], terms[1]), room)
+        ramped = self._terms + np.clip(terms - self._terms, -step, step)
+        self._terms = ramped * _shrink(np.hypot(ramped[0], ramped[1]), room)
         if self._mode == 'omega' and dt > 0.0:
             push = error * (desired - out)  # > 0: the error drives further into the limit
             hold = (np.abs(desired - out) > 1e-12) & (push > 0.0)

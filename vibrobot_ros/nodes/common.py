@@ -31,7 +31,9 @@ from ..params import load_params, PARAMETER_SCHEMA, params_from_mapping
 __all__ = [
     'DEFAULT_QOS', 'MOTOR_NAMES', 'RANGE_HIGH_FINITE', 'check_platform_update',
     'declare_platform_parameters', 'double_descriptor', 'params_from_node',
-    'run_until_signal', 'stamp_from_seconds', 'StopRequest', 'validate_motor_command',
+    'run_until_signal', 'stamp_from_seconds', 'StopRequest', 'subnormal_reason',
+    'validate_angle_terms',
+    'validate_motor_command',
 ]
 
 #: Joint / motor names in the order of MotorCommand.value (D, E, F).
@@ -150,24 +152,72 @@ def validate_motor_command(msg, expected_mode=None):
         return False, (f"field 'mode' = {_MODE_NAMES[mode]} ({mode}) does not match the "
                        f'expected {_MODE_NAMES.get(int(expected_mode), expected_mode)} '
                        f'({int(expected_mode)})'), None
-    raw = getattr(msg, 'value', None)
+    values, reason = _float3(msg, 'value')
+    if values is None:
+        return False, reason, None
+    return True, '', values
+
+
+def _float3(msg, field):
+    """Return (float array (3,), '') for a field of 3 finite numbers, else (None, reason)."""
+    raw = getattr(msg, field, None)
     try:
         items = list(raw)
     except TypeError:
-        return False, f"field 'value' must be a sequence of 3 numbers, got {raw!r}", None
+        return None, f"field '{field}' must be a sequence of 3 numbers, got {raw!r}"
     if len(items) != 3:
-        return False, f"field 'value' must have 3 entries (D, E, F), got {len(items)}", None
+        return None, f"field '{field}' must have 3 entries (D, E, F), got {len(items)}"
     for i, item in enumerate(items):
         if isinstance(item, (bool, np.bool_)) or not isinstance(
                 item, (int, float, np.integer, np.floating)):
-            return False, (f"field 'value[{i}]' must be a number, got {item!r} "
-                           f'({type(item).__name__})'), None
+            return None, (f"field '{field}[{i}]' must be a number, got {item!r} "
+                          f'({type(item).__name__})')
     values = np.array(items, dtype=float)
     bad = np.flatnonzero(~np.isfinite(values))
     if bad.size:
         i = int(bad[0])
-        return False, f"field 'value[{i}]' must be finite, got {float(values[i])!r}", None
-    return True, '', values
+        return None, f"field '{field}[{i}]' must be finite, got {float(values[i])!r}"
+    return values, ''
+
+
+def subnormal_reason(arrays):
+    """
+    Return a reason naming the first subnormal entry of ``arrays`` ((field, array) pairs), or ''.
+
+    A Kilted publisher given fewer than 3 values skips its field checks and
+    the serializer reads past the array: the missing entries usually arrive
+    as subnormal numbers, which no real command holds.
+    """
+    for field, array in arrays:
+        array = np.asarray(array, dtype=float)
+        tiny = np.flatnonzero((array != 0.0) & (np.abs(array) < np.finfo(float).tiny))
+        if tiny.size:
+            i = int(tiny[0])
+            return (f"field '{field}[{i}]' = {array[i]!r} is subnormal: garbage from a "
+                    'publisher that set fewer than 3 values? (Kilted skips field checks '
+                    'unless ROS_PYTHON_CHECK_FIELDS=1)')
+    return ''
+
+
+def validate_angle_terms(msg):
+    """
+    Check the angle-locked terms of a MotorCommand; return ``(ok, reason, sin_term, cos_term)``.
+
+    ``sin_term`` and ``cos_term`` must each hold 3 finite numbers [V]; in
+    OMEGA mode they must be 0 (they are voltages).  Call after
+    :func:`validate_motor_command` accepted the message.  On failure the
+    arrays are None and ``reason`` names the field.
+    """
+    terms = []
+    for field in ('sin_term', 'cos_term'):
+        values, reason = _float3(msg, field)
+        if values is None:
+            return False, reason, None, None
+        if int(msg.mode) == 1 and np.any(values != 0.0):
+            return False, (f"field '{field}' must be 0 in OMEGA mode (it holds angle-locked "
+                           f'voltages), got {values.tolist()}'), None, None
+        terms.append(values)
+    return True, '', terms[0], terms[1]
 
 
 def stamp_from_seconds(seconds):

@@ -27,7 +27,12 @@ Topics (reliable, keep last 10, volatile, unless said otherwise):
   stamps (the receive time where a stamp is zero).  Older than
   ``feedback_timeout_s`` (receive time): OMEGA runs on feed-forward only.
 - publishes ``/motors/voltage_command`` (MotorCommand, mode VOLTAGE) at
-  ``control_rate_hz``, also when idle (0 V).
+  ``control_rate_hz``, also when idle (0 V).  For OMEGA commands its
+  ``sin_term`` holds ``gravity_compensation`` (R/k_T) m g r per running motor,
+  the angle-locked voltage that cancels Eq. 11's gravity torque (the motor
+  board, or the simulator, applies V + sin_term sin(theta)); VOLTAGE commands
+  pass their own ``sin_term`` / ``cos_term`` through, limited so that
+  |V| + hypot(sin_term, cos_term) <= ``voltage_limit``.
 - publishes ``/diagnostics`` (diagnostic_msgs/DiagnosticArray, status
   ``<node name>: motors``) at 1 Hz and at once (at most every 0.1 s) when a
   command is clamped or rejected or the watchdog stops the motors: level WARN
@@ -46,7 +51,6 @@ before it exits (status 0; see :func:`main`).
 
 from dataclasses import dataclass
 import math
-import sys
 import time
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
@@ -61,7 +65,8 @@ from vibrobot_interfaces.msg import MotorCommand
 
 from .common import (
     check_platform_update, declare_platform_parameters, DEFAULT_QOS, double_descriptor,
-    MOTOR_NAMES, run_until_signal, validate_motor_command,
+    MOTOR_NAMES, run_until_signal, subnormal_reason, validate_angle_terms,
+    validate_motor_command,
 )
 from ..analysis.critical_speeds import RPM
 from ..control.motor_controller import ControllerConfig, MotorController
@@ -90,6 +95,7 @@ class _Settings:
     feedback_timeout_s: float
     phase_time_constant_s: float
     phase_authority: float
+    gravity_compensation: float
 
     def controller_config(self):
         """Return the :class:`ControllerConfig` (raises ValueError naming the setting)."""
@@ -99,7 +105,8 @@ class _Settings:
                                 command_timeout=self.command_timeout_s,
                                 tracking_time_constant=self.tracking_time_constant_s,
                                 phase_time_constant=self.phase_time_constant_s,
-                                phase_authority=self.phase_authority)
+                                phase_authority=self.phase_authority,
+                                gravity_compensation=self.gravity_compensation)
 
     def validate(self):
         """Raise ValueError naming the parameter if the settings do not fit together."""
@@ -122,7 +129,7 @@ class _Settings:
 
 _SETTING_NAMES = ('control_rate_hz', 'voltage_limit', 'speed_margin', 'ramp_rate_v_per_s',
                   'command_timeout_s', 'tracking_time_constant_s', 'feedback_timeout_s',
-                  'phase_time_constant_s', 'phase_authority')
+                  'phase_time_constant_s', 'phase_authority', 'gravity_compensation')
 
 
 def _motor_values(msg, field, index):
@@ -238,6 +245,11 @@ class DriverNode(Node):
         self.declare_parameter('phase_authority', 0.05, double_descriptor(
             'largest slow-down of a motor by the phase lock, as a fraction of its commanded '
             'speed [-]', 0.0, 0.5))
+        self.declare_parameter('gravity_compensation', 1.0, double_descriptor(
+            'gain on the angle-locked term sin_term = (R/k_T) m g r that OMEGA commands send '
+            "with their voltages: it cancels Eq. 11's gravity torque, so the motor speed is "
+            'constant within a revolution as the cycle analysis assumes; 1 = the model, '
+            '0 = off (the net step is then 5-8 % below x_total) [-]', 0.0, 2.0))
         self.declare_parameter('feedback_timeout_s', 0.1, double_descriptor(
             'a /joint_states sample older than this is not used [s]; OMEGA commands then '
             'run on feed-forward only', 0.001, 10.0))
@@ -318,27 +330,28 @@ class DriverNode(Node):
         except RuntimeError:  # rclpy's RMWError: the bytes do not decode
             self._reject('decode', (
                 f'rejected MotorCommand on {TOPIC_COMMAND}: {len(data)} bytes do not decode; '
-                "field 'value' must be float64[3] (3 entries, D, E, F)"))
+                "field 'value' (and 'sin_term', 'cos_term') must be float64[3] (3 entries, "
+                'D, E, F)'))
             return
         extra = len(data) - len(serialize_message(msg))
         if extra >= 8:  # a few bytes could be padding; a whole float64 is not
             self._reject('decode', (
-                f'rejected MotorCommand on {TOPIC_COMMAND}: {extra} bytes after field '
-                "'value' (more than 3 entries?); field 'value' must be float64[3]"))
+                f'rejected MotorCommand on {TOPIC_COMMAND}: {extra} bytes after the last '
+                "field (more than 3 entries?); field 'value' (and 'sin_term', 'cos_term') "
+                'must be float64[3]'))
             return
         self.handle_motor_command(msg)
 
     def handle_motor_command(self, msg):
         """Validate a MotorCommand message and hand it to the controller."""
         ok, reason, values = validate_motor_command(msg)
+        sin_term = cos_term = None
         if ok:
-            tiny = np.flatnonzero((values != 0.0) & (np.abs(values) < sys.float_info.min))
-            if tiny.size:
-                i = int(tiny[0])
-                ok = False
-                reason = (f"field 'value[{i}]' = {values[i]!r} is subnormal: garbage from a "
-                          'publisher that set fewer than 3 values? (Kilted skips field checks '
-                          'unless ROS_PYTHON_CHECK_FIELDS=1)')
+            ok, reason, sin_term, cos_term = validate_angle_terms(msg)
+        if ok:
+            reason = subnormal_reason((('value', values), ('sin_term', sin_term),
+                                       ('cos_term', cos_term)))
+            ok = not reason
         if not ok:  # throttled per field: the reason starts with "field '<name>'"
             field = reason.split("'")[1] if reason.count("'") >= 2 else reason
             self._reject('field:' + field, f'rejected MotorCommand on {TOPIC_COMMAND}: {reason}')
@@ -347,7 +360,8 @@ class DriverNode(Node):
         now = self._now()
         try:
             if mode == 'voltage':
-                report = self._controller.command_voltage(values, t=now)
+                report = self._controller.command_voltage(values, t=now, sin_term=sin_term,
+                                                          cos_term=cos_term)
             else:
                 report = self._controller.command_omega(values, t=now)
         except ValueError as exc:
@@ -409,6 +423,7 @@ class DriverNode(Node):
             self._diag_due = True
         self._output.header.stamp = now_time.to_msg()  # the time the voltages are for
         self._output.value = volts
+        self._output.sin_term, self._output.cos_term = self._controller.angle_terms
         self._output_pub.publish(self._output)
         if self._diag_due:
             self._maybe_publish_diagnostics()
@@ -456,6 +471,8 @@ class DriverNode(Node):
             'target': ', '.join(f'{v:.6g}' for v in c.target),
             'target unit': 'V' if c.mode == 'voltage' else 'rad/s',
             'output [V]': ', '.join(f'{v:.4f}' for v in c.output),
+            'output sin_term [V]': ', '.join(f'{v:.4f}' for v in c.angle_terms[0]),
+            'output cos_term [V]': ', '.join(f'{v:.4f}' for v in c.angle_terms[1]),
             'average speed [rpm]': ', '.join('nan' if not math.isfinite(v) else f'{v / RPM:.1f}'
                                              for v in avg),
             'speed limit translation [rpm]': f'{c.speed_limit("translation") / RPM:.1f}',
@@ -485,6 +502,8 @@ class DriverNode(Node):
         self._controller.stop()
         self._output.header.stamp = self.get_clock().now().to_msg()
         self._output.value = np.zeros(3)
+        self._output.sin_term = np.zeros(3)
+        self._output.cos_term = np.zeros(3)
         self._output_pub.publish(self._output)
         self._output_pub.wait_for_all_acked(Duration(seconds=wait_s))
 

@@ -10,9 +10,13 @@ Topics (all reliable, keep last 10, volatile; stamps are simulation time):
 - subscribes ``/motors/voltage_command`` (vibrobot_interfaces/MotorCommand),
   mode VOLTAGE (the driver's output) or OMEGA (ideal speeds) as the
   ``motor_input`` parameter says; other commands (wrong mode, NaN/inf, not
-  3 values, |V| > 10 V_nominal or |omega| > 1e4 rad/s, subnormal values) are
-  rejected with a throttled warning naming the field.  A command applies at
-  the next tick.  (A ``float64[3]`` has no length on the wire: from a
+  3 values, |V| > 10 V_nominal or |omega| > 1e4 rad/s, subnormal values,
+  nonzero angle terms in OMEGA mode) are rejected with a throttled warning
+  naming the field.  A VOLTAGE command's angle-locked terms ``sin_term`` /
+  ``cos_term`` are applied as a motor board applies them: motor i gets
+  value[i] + sin_term[i] sin(theta_i) + cos_term[i] cos(theta_i), continuously
+  within the integration (the driver's gravity compensation).  A command
+  applies at the next tick.  (A ``float64[3]`` has no length on the wire: from a
   publisher without field checks, a short array arrives with whatever memory
   followed it, usually a subnormal number, hence that check.)
 - publishes ``/odom`` (nav_msgs/Odometry, ``odom`` -> ``base_link``, twist in
@@ -73,7 +77,8 @@ from vibrobot_interfaces.srv import Reset
 
 from .common import (
     check_platform_update, declare_platform_parameters, DEFAULT_QOS, double_descriptor,
-    MOTOR_NAMES, stamp_from_seconds, validate_motor_command,
+    MOTOR_NAMES, stamp_from_seconds, subnormal_reason, validate_angle_terms,
+    validate_motor_command,
 )
 from ..analysis.run_mode import RunModeMonitor
 from ..physics import simulation
@@ -142,7 +147,7 @@ class SimulatorNode(Node):
         self._t_offset = 0.0          # published time = offset + core time (monotonic)
         self._reset_state(pose)
         self._paused = False
-        self._pending = None          # (mode, values) of the newest valid command
+        self._pending = None          # (mode, values, (sin, cos)) of the newest valid command
         self._rejected = 0
         self._ticks = 0
         self._rebase = True           # the loop re-anchors its tick grid and wall clock
@@ -264,21 +269,30 @@ class SimulatorNode(Node):
         """Validate a MotorCommand and hand it to the loop (applies at the next tick)."""
         expected = MOTOR_INPUTS[self._settings.motor_input]
         ok, reason, values = validate_motor_command(msg, expected_mode=expected)
+        terms = None
+        if ok:
+            ok, reason, sin_term, cos_term = validate_angle_terms(msg)
+            terms = (sin_term, cos_term)
         if ok:
             limit = (MAX_VOLTAGE_FACTOR * self._params.motor.V_nominal
                      if expected == MotorCommand.VOLTAGE else MAX_OMEGA_RAD_S)
             worst = int(np.argmax(np.abs(values)))
-            tiny = np.flatnonzero((values != 0.0) & (np.abs(values) < np.finfo(float).tiny))
-            if tiny.size:
-                ok = False
-                reason = (f"field 'value[{int(tiny[0])}]' = {values[tiny[0]]!r} is subnormal: "
-                          'garbage from a publisher that set fewer than 3 values? (Kilted '
-                          'skips field checks unless ROS_PYTHON_CHECK_FIELDS=1)')
+            tiny = subnormal_reason((('value', values), ('sin_term', terms[0]),
+                                     ('cos_term', terms[1])))
+            if tiny:
+                ok, reason = False, tiny
             elif abs(values[worst]) > limit:
                 ok = False
                 unit = 'V' if expected == MotorCommand.VOLTAGE else 'rad/s'
                 reason = (f"field 'value[{worst}]' = {values[worst]:g} {unit} exceeds the "
                           f'limit {limit:g} {unit}')
+            else:
+                peak = np.abs(values) + np.hypot(*terms)
+                if expected == MotorCommand.VOLTAGE and np.max(peak) > limit:
+                    i = int(np.argmax(peak))
+                    ok = False
+                    reason = (f"fields 'value[{i}]', 'sin_term[{i}]', 'cos_term[{i}]' give a "
+                              f'peak voltage {peak[i]:g} V above the limit {limit:g} V')
         if not ok:
             with self._lock:
                 self._rejected += 1
@@ -288,7 +302,7 @@ class SimulatorNode(Node):
                 throttle_duration_sec=1.0)
             return
         with self._lock:
-            self._pending = (expected, values)
+            self._pending = (expected, values, terms)
 
     def reset_callback(self, request, response):
         """Put the platform at rest at (x, y, psi) with the motors stopped."""
@@ -347,10 +361,10 @@ class SimulatorNode(Node):
         """Apply the newest command, or stop the motors when the watchdog expires."""
         sim, s = self._sim, self._settings
         if self._pending is not None:
-            mode, values = self._pending
+            mode, values, terms = self._pending
             self._pending = None
             if mode == MotorCommand.VOLTAGE:
-                sim.set_voltages(values)
+                sim.set_voltages(values, *terms)
             else:
                 sim.set_motor_speeds(values)
             self._last_command_t = sim.t
