@@ -5,7 +5,10 @@ CRC-16/CCITT-FALSE against a bitwise reference and the catalogue check value,
 the frame layout byte by byte, every message's round trip, the streaming
 decoder on arbitrary chunking, its resync after garbage and corrupted frames
 (each rejected frame counted, no good frame lost), sequence gaps, version
-negotiation, and the angle encoding's wrap-around.
+negotiation, SET_VOLTAGES in both versions (version 1's 12-byte payload
+unchanged, version 2's 36 bytes with the angle-locked terms, the documented
+test vectors, wrong lengths per version), the board's clamping rule, and the
+angle encoding's wrap-around.
 """
 
 import math
@@ -31,9 +34,11 @@ def crc16_reference(data):
 
 def sample_messages():
     return [
-        P.Hello(1, 1, 2000, 200),
-        P.HelloAck(1, 3, P.CAP_SPEED | P.CAP_POSITION, 2000, 200, 3.0, 'BOARD-7'),
+        P.Hello(1, 2, 2000, 200),
+        P.HelloAck(2, 3, P.CAP_SPEED | P.CAP_POSITION | P.CAP_ANGLE_TERMS, 2000, 200, 3.0,
+                   'BOARD-7'),
         P.SetVoltages((1.25, -0.5, 0.0)),
+        P.SetVoltages((1.0, -1.2, 0.3), (0.127, 0.127, -0.05), (0.0, 0.01, 0.2)),
         P.Heartbeat(123456),
         P.Enable(True),
         P.Ack(P.MsgType.ENABLE, 17, P.ErrorCode.OK),
@@ -61,9 +66,102 @@ def test_frame_layout_byte_by_byte():
 
 
 def test_set_voltages_payload_is_little_endian_float32():
-    payload = P.SetVoltages((1.0, -2.0, 0.5)).pack()
+    payload = P.SetVoltages((1.0, -2.0, 0.5)).pack(1)
     assert payload == struct.pack('<fff', 1.0, -2.0, 0.5)
     assert payload[:4] == b'\x00\x00\x80\x3f'
+    payload = P.SetVoltages((1.0, -2.0, 0.5), (0.25, 0.0, -1.0), (0.0, 2.0, 0.0)).pack(2)
+    assert payload == struct.pack('<9f', 1.0, -2.0, 0.5, 0.25, 0.0, -1.0, 0.0, 2.0, 0.0)
+
+
+# docs/hardware_protocol.md, "Test vectors": SET_VOLTAGES, SEQ 7, V = (1, -1.5, 0) V,
+# S = (0.125, 0.125, 0) V, C = (0, -0.25, 0) V (v2); the same voltages in v1
+VECTOR_V2 = bytes.fromhex('A5 5A 24 02 02 07 00 00 80 3F 00 00 C0 BF 00 00 00 00 00 00 00 3E '
+                          '00 00 00 3E 00 00 00 00 00 00 00 00 00 00 80 BE 00 00 00 00 16 D3')
+VECTOR_V1 = bytes.fromhex('A5 5A 0C 01 02 07 00 00 80 3F 00 00 C0 BF 00 00 00 00 FE 14')
+
+
+def _encode_at(message, version, seq):
+    enc = P.FrameEncoder(version)
+    enc.seq = seq
+    return enc.encode(message)
+
+
+def test_set_voltages_test_vectors_of_both_versions():
+    v2 = P.SetVoltages((1.0, -1.5, 0.0), (0.125, 0.125, 0.0), (0.0, -0.25, 0.0))
+    assert _encode_at(v2, 2, 7) == VECTOR_V2
+    assert len(VECTOR_V2) == 36 + P.OVERHEAD == 44          # the bandwidth note's frame
+    assert struct.unpack('<H', VECTOR_V2[-2:])[0] == crc16_reference(VECTOR_V2[2:-2]) == 0xD316
+    (frame,) = P.FrameDecoder().feed(VECTOR_V2)
+    assert (frame.version, frame.type, frame.seq, len(frame.payload)) == (2, 2, 7, 36)
+    assert P.decode_message(frame) == v2                    # exact in float32
+    # version 1: the 12-byte payload of before, the terms absent (decoded as 0)
+    v1 = P.SetVoltages((1.0, -1.5, 0.0))
+    assert _encode_at(v1, 1, 7) == VECTOR_V1
+    (frame,) = P.FrameDecoder().feed(VECTOR_V1)
+    decoded = P.decode_message(frame)
+    assert decoded == v1 and not decoded.has_terms
+    assert decoded.sin_term == decoded.cos_term == (0.0, 0.0, 0.0)
+    assert VECTOR_V1[6:-2] == VECTOR_V2[6:18]               # v2 starts with v1's payload
+
+
+def test_version_1_cannot_carry_angle_terms():
+    with pytest.raises(ValueError, match='no angle-locked terms'):
+        P.FrameEncoder(1).encode(P.SetVoltages((1.0, 0.0, 0.0), (0.127, 0.0, 0.0)))
+    with pytest.raises(ValueError, match='no angle-locked terms'):
+        P.SetVoltages((1.0, 0.0, 0.0), cos_term=(0.0, 0.0, -0.1)).pack(1)
+    # terms of 0 are plain voltages, which version 1 carries
+    assert P.SetVoltages((1.0, 0.0, 0.0), (0.0,) * 3, (0.0,) * 3).pack(1) == \
+        struct.pack('<3f', 1.0, 0.0, 0.0)
+
+
+@settings(max_examples=50, deadline=None)
+@given(st.lists(st.floats(-1e3, 1e3, width=32), min_size=9, max_size=9),
+       st.integers(0, 255))
+def test_set_voltages_v2_round_trips_exactly(values, seq):
+    msg = P.SetVoltages(tuple(values[0:3]), tuple(values[3:6]), tuple(values[6:9]))
+    data = _encode_at(msg, 2, seq)
+    assert len(data) == 44 and data[3] == 2
+    (frame,) = P.FrameDecoder().feed(data)
+    assert frame.seq == seq
+    assert P.decode_message(frame, versions=(2,)) == msg    # float32 values: exact
+
+
+def test_set_voltages_payload_length_is_checked_per_version():
+    for version, good in ((1, 12), (2, 36)):
+        msg = P.decode_message(P.Frame(version, P.MsgType.SET_VOLTAGES, 0, b'\x00' * good))
+        assert msg == P.SetVoltages((0.0, 0.0, 0.0))
+        for bad in {0, 11, 12, 13, 24, 35, 36, 37} - {good}:
+            with pytest.raises(P.ProtocolError) as info:
+                P.decode_message(P.Frame(version, P.MsgType.SET_VOLTAGES, 0, b'\x00' * bad))
+            assert info.value.code == P.ErrorCode.BAD_PAYLOAD, (version, bad)
+            assert f'expected {good}' in str(info.value)
+    # a v1-only receiver does not take a v2 frame, whatever its length
+    with pytest.raises(P.ProtocolError) as info:
+        P.decode_message(P.Frame(2, P.MsgType.SET_VOLTAGES, 0, b'\x00' * 36), versions=(1,))
+    assert info.value.code == P.ErrorCode.UNSUPPORTED_VERSION
+    assert P.payload_format(P.SetVoltages, 2).size == 36
+    assert P.payload_format(P.Heartbeat, 2) is P.Heartbeat.FORMAT   # the same in every version
+    with pytest.raises(P.ProtocolError):
+        P.payload_format(P.SetVoltages, 3)
+
+
+def test_clamping_rule_keeps_the_peak_voltage_within_v_max():
+    volts, sin_term, cos_term = P.clamp_voltages(
+        (5.0, 1.0, -2.5), (0.3, 3.0, 0.3), (0.4, 4.0, -0.4), v_max=3.0)
+    assert volts == (3.0, 1.0, -2.5)                  # V clamped first
+    assert sin_term[0] == cos_term[0] == 0.0          # |V| = v_max: no room for terms
+    assert math.hypot(sin_term[1], cos_term[1]) == pytest.approx(2.0)   # 3 - |1|
+    assert sin_term[1] / cos_term[1] == pytest.approx(0.75)             # same factor
+    assert (sin_term[2], cos_term[2]) == (pytest.approx(0.3), pytest.approx(-0.4))  # 2.5 + 0.5
+    unchanged = P.clamp_voltages((1.0, -1.0, 0.0), (0.127,) * 3, (0.0,) * 3, v_max=3.0)
+    assert unchanged == ((1.0, -1.0, 0.0), (0.127,) * 3, (0.0,) * 3)
+    rng = random.Random(3)
+    for _ in range(200):
+        asked = [[rng.uniform(-6, 6) for _ in range(3)] for _ in range(3)]
+        v, s, c = P.clamp_voltages(*asked, v_max=3.0)
+        for i in range(3):
+            assert abs(v[i]) + math.hypot(s[i], c[i]) <= 3.0 + 1e-12
+            assert abs(v[i]) == pytest.approx(min(abs(asked[0][i]), 3.0))
 
 
 @pytest.mark.parametrize('message', sample_messages(), ids=lambda m: type(m).__name__)
@@ -184,7 +282,7 @@ def test_decode_message_rejects_unknown_types_bad_payloads_and_versions():
         P.decode_message(P.Frame(1, P.MsgType.SET_VOLTAGES, 0, b'\x00' * 11))
     assert info.value.code == P.ErrorCode.BAD_PAYLOAD
     with pytest.raises(P.ProtocolError) as info:
-        P.decode_message(P.Frame(2, P.MsgType.SET_VOLTAGES, 0, b'\x00' * 12))
+        P.decode_message(P.Frame(3, P.MsgType.SET_VOLTAGES, 0, b'\x00' * 12))
     assert info.value.code == P.ErrorCode.UNSUPPORTED_VERSION
     with pytest.raises(P.ProtocolError) as info:
         P.decode_message(P.Frame(1, P.MsgType.ENABLE, 0, b'\x02'))
@@ -195,7 +293,13 @@ def test_decode_message_rejects_unknown_types_bad_payloads_and_versions():
 
 
 def test_version_negotiation_picks_the_newest_common_version():
-    assert P.negotiate_version(1, 1) == 1
+    assert P.SUPPORTED_VERSIONS == (1, 2) and P.PROTOCOL_VERSION == 2
+    host = P.Hello()                                  # what a host of this version offers
+    assert (host.min_version, host.max_version) == (1, 2)
+    assert P.negotiate_version(host.min_version, host.max_version) == 2   # a v2 board
+    assert P.negotiate_version(host.min_version, host.max_version, board_versions=(1,)) == 1
+    assert P.negotiate_version(1, 1) == 1             # a v1 host and a v2 board
+    assert P.negotiate_version(1, 1, board_versions=(2,)) is None
     assert P.negotiate_version(1, 4, board_versions=(1, 2, 3)) == 3
     assert P.negotiate_version(2, 2, board_versions=(1, 2, 3)) == 2
     assert P.negotiate_version(4, 6, board_versions=(1, 2, 3)) is None

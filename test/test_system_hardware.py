@@ -16,6 +16,13 @@ bridge's ``port`` names the symlink, so a restarted emulator (a new
   wrong checksums and garbage: the bridge reconnects, rejects and counts
   them, and tracks the command again;
 - without speed sensing the bridge publishes the Eq. 11 estimate and says so;
+- a VOLTAGE MotorCommand with the gravity-compensating ``sin_term`` published
+  straight on /motors/voltage_command reaches the board (protocol version 2):
+  the speed ripple within a revolution vanishes on /joint_states, sensed and
+  estimated, the torque is Eq. 10's at the applied V(theta), and /diagnostics
+  says the terms are applied; a board emulating version 1 gets the plain
+  voltages, and the bridge says once in its log and on /diagnostics that the
+  terms are not supported;
 - the simulator and the bridge publish and subscribe the same topics with the
   same types on the motor/pose side (simulator-only: /leg_forces, /clock;
   bridge-only: the pose sensor's topic it subscribes);
@@ -48,7 +55,7 @@ from vibrobot_ros.hardware import protocol as P
 from vibrobot_ros.nodes import hardware_bridge, simulator
 from vibrobot_ros.nodes.common import DEFAULT_QOS
 from vibrobot_ros.params import load_params
-from vibrobot_ros.physics.motor import steady_state_speed
+from vibrobot_ros.physics.motor import gravity_compensation_voltage, steady_state_speed
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 BIN = os.path.dirname(sys.executable)
@@ -65,11 +72,19 @@ BRIDGE_ARGS = ['-p', 'link_timeout_s:=1.0', '-p', 'board_watchdog_s:=0.5',
 
 
 class Client(SystemClient):
-    """Sends /motor_command and a pose; records /joint_states, /diagnostics, /odom, /tf."""
+    """
+    Sends /motor_command and a pose; records /joint_states, /diagnostics, /odom, /tf.
+
+    With ``direct`` set, ``command`` = (values, sin_term, cos_term) goes straight to the
+    bridge on /motors/voltage_command (mode VOLTAGE), in place of the driver.
+    """
 
     def __init__(self):
         super().__init__('hardware_system_test_client')
         self.pub = self.node.create_publisher(MotorCommand, '/motor_command', DEFAULT_QOS)
+        self.voltage_pub = self.node.create_publisher(
+            MotorCommand, hardware_bridge.TOPIC_COMMAND, DEFAULT_QOS)
+        self.direct = False
         self.pose_pub = self.node.create_publisher(PoseStamped, '/pose_sensor/pose',
                                                    DEFAULT_QOS)
         self.joints, self.diag, self.tf = [], [], []
@@ -81,7 +96,7 @@ class Client(SystemClient):
 
     def _joints(self, msg):
         self.joints.append((time.monotonic(), stamp_s(msg.header.stamp), *msg.position,
-                            *msg.velocity))
+                            *msg.velocity, *msg.effort))
 
     def _diag(self, msg):
         for status in msg.status:
@@ -90,6 +105,14 @@ class Client(SystemClient):
                                   {kv.key: kv.value for kv in status.values}))
 
     def send_command(self):
+        if self.direct:
+            values, sin_term, cos_term = self.command
+            msg = MotorCommand(mode=MotorCommand.VOLTAGE)
+            msg.value = [float(v) for v in values]
+            msg.sin_term = [float(v) for v in sin_term]
+            msg.cos_term = [float(v) for v in cos_term]
+            self.voltage_pub.publish(msg)
+            return
         mode, values = self.command
         msg = MotorCommand(mode=mode)
         msg.value = [float(v) for v in values]
@@ -443,6 +466,152 @@ def test_without_speed_sensing_the_bridge_publishes_the_eq11_estimate(rig):
     expected = steady_state_speed(PARAMS.motor, V)
     assert speeds[0] == pytest.approx(expected, rel=0.01)
     assert speeds[2] == pytest.approx(-expected, rel=0.01)
+
+
+# -- angle-locked voltage terms (protocol version 2) -------------------------------------------
+
+S_GRAVITY = gravity_compensation_voltage(PARAMS)      # 0.127 V
+V_RIPPLE = 1.0      # V: ~350 rad/s, 9 reports per revolution, the largest ripple (~9 %)
+# D and E (the other sense) compensated, F the plain voltage for comparison
+ANGLE_COMMAND = ((V_RIPPLE, -V_RIPPLE, V_RIPPLE), (S_GRAVITY, S_GRAVITY, 0.0), (0.0, 0.0, 0.0))
+PARAMS_REPORT_S = 0.002     # the bridge's default report_period_s
+
+
+def _direct_window(rig, command, settle=1.0, window=0.6, attempts=4):
+    """
+    Send ``command`` straight to the bridge; return /joint_states rows of a steady window.
+
+    Rows: stamp, positions (3), velocities (3), efforts (3).  The window is the last
+    ``window`` s of reports sampled ``settle`` s (25 time constants) or more after the
+    command started (older reports, e.g. a stopped bridge's still in the queue, are not
+    used); a window during which a process visibly stalled (a watchdog or link timeout
+    fired) is measured again.
+    """
+    client = rig.client
+    client.direct, client.command = True, command
+    stalls = []
+    for _ in range(attempts):
+        counts = {(name, sign): rig.log(name).count(sign) for name, sign in STALL_SIGNS}
+        start = client.node.get_clock().now().nanoseconds * 1e-9 + settle
+        client.joints.clear()
+        assert client.spin_until(lambda: client.joints and client.joints[-1][1]
+                                 >= start + window, TIMEOUT), rig.log('bridge')[-3000:]
+        t1 = client.joints[-1][1]
+        rows = np.array([r[1:] for r in client.joints if start <= r[1] and t1 - window <= r[1]])
+        signs = _stalls(rig, counts, rows, feedback=False)
+        if not signs:
+            assert len(rows) > 0.5 * window / PARAMS_REPORT_S, len(rows)
+            return rows
+        stalls.append(signs)
+    pytest.fail(f'every window had a stalled process: {stalls}')
+
+
+def _check_eq10_effort(rows, sin_term):
+    """Check that the published torque is Eq. 10's k_T (V + S sin(theta) - k_T omega) / R."""
+    m = PARAMS.motor
+    theta, omega, effort = rows[:, 1:4], rows[:, 4:7], rows[:, 7:10]
+    volts = np.array(ANGLE_COMMAND[0])
+    expected = m.k_T * (volts + np.array(sin_term) * np.sin(theta) - m.k_T * omega) / m.R
+    np.testing.assert_allclose(effort, expected, rtol=0, atol=2e-3 * np.max(np.abs(expected)))
+
+
+def _start_direct(rig, *emulator_options, bridge_params=(), **expect):
+    """
+    Stop the driver (the test commands the bridge itself); start a board and a bridge.
+
+    Waits for the new bridge's status: active, with the /diagnostics values ``expect``.
+    """
+    client = rig.client
+    for name in ('driver', 'bridge', 'emulator'):
+        if name in rig.procs:
+            stop_process(rig.procs[name])
+    client.direct, client.command = False, None
+    client.wait(0.3)               # what the stopped bridge still had on the way
+    rig.start_emulator(*emulator_options)
+    rig.start_bridge(*bridge_params)
+    ok, last = client.wait_diag(lambda level, msg, v: v['state'] == 'active' and all(
+        v.get(key) == value for key, value in expect.items()))
+    assert ok, (client.diag[-1:], rig.log('bridge')[-3000:])
+    return last
+
+
+def test_angle_terms_reach_the_board_and_cancel_the_speed_ripple(rig):
+    client = rig.client
+    _start_direct(rig, protocol_version='2', speed_source='sensed')
+    rows = _direct_window(rig, ANGLE_COMMAND)
+    ok, (level, message, values) = client.wait_diag(
+        lambda level, msg, v: v['angle terms'] == 'applied'
+        and v['commanded sin_term [V]'] == f'{S_GRAVITY:.4f}, {S_GRAVITY:.4f}, 0.0000')
+    assert ok, (client.diag[-1], rig.log('bridge')[-3000:])
+    assert values['protocol_version'] == '2' and values['speed_source'] == 'sensed'
+    assert values['angle_terms_dropped'] == '0' and values['rejected commands'] == '0'
+    omega = rows[:, 4:7]
+    ripple, mean = np.ptp(omega, axis=0), omega.mean(axis=0)
+    expected = steady_state_speed(PARAMS.motor, V_RIPPLE)
+    assert mean[2] == pytest.approx(expected, rel=0.01)
+    assert ripple[2] > 0.05 * mean[2]          # F: gravity's m g r sin(theta) shows
+    assert ripple[0] < 0.1 * ripple[2], (ripple, mean)      # D, E: it is cancelled
+    assert ripple[1] < 0.1 * ripple[2], (ripple, mean)
+    assert mean[0] == pytest.approx(mean[2], rel=0.01)
+    assert mean[1] == pytest.approx(-mean[2], rel=0.01)
+    _check_eq10_effort(rows, ANGLE_COMMAND[1])     # the board's current, k_T i
+    assert 'angle-locked voltage terms applied' in rig.log('bridge')
+
+    # the bridge's own Eq. 11 model gets the terms it sent: the estimate is smooth too,
+    # and its torque is Eq. 10 at the applied V(theta)
+    _start_direct(rig, bridge_params=('-p', 'speed_source:=model'), speed_source='estimated')
+    rows = _direct_window(rig, ANGLE_COMMAND)
+    assert client.diag[-1][2]['speed_source'] == 'estimated', client.diag[-1]
+    omega = rows[:, 4:7]
+    ripple, mean = np.ptp(omega, axis=0), omega.mean(axis=0)
+    assert ripple[2] > 0.05 * mean[2]
+    assert ripple[0] < 0.1 * ripple[2] and ripple[1] < 0.1 * ripple[2], (ripple, mean)
+    assert mean[0] == pytest.approx(expected, rel=0.01)
+    _check_eq10_effort(rows, ANGLE_COMMAND[1])
+
+    # a bad term is rejected naming its field; the node keeps its last command
+    bad = MotorCommand(mode=MotorCommand.VOLTAGE)
+    bad.value = list(ANGLE_COMMAND[0])
+    bad.sin_term = [S_GRAVITY, math.nan, 0.0]
+    client.direct, client.command = True, ANGLE_COMMAND
+    client.voltage_pub.publish(bad)
+    ok, (level, message, values) = client.wait_diag(
+        lambda level, msg, v: int(v['rejected commands']) >= 1)
+    assert ok, rig.log('bridge')[-3000:]
+    assert "'sin_term[1]'" in values['last rejection'], values
+    assert values['state'] == 'active' and values['angle terms'] == 'applied'
+    assert "rejected MotorCommand on /motors/voltage_command: field 'sin_term[1]'" \
+        in rig.log('bridge')
+    assert rig.procs['bridge'].poll() is None
+
+
+def test_a_version_1_board_gets_the_plain_voltages(rig):
+    client = rig.client
+    _start_direct(rig, '--max-version', '1', protocol_version='1')
+    rows = _direct_window(rig, ANGLE_COMMAND)
+    ok, (level, message, values) = client.wait_diag(
+        lambda level, msg, v: v['state'] == 'active' and int(v['angle_terms_dropped']) > 0)
+    assert ok, (client.diag[-1], rig.log('bridge')[-3000:])
+    assert level == DiagnosticStatus.OK, (level, message)
+    assert values['protocol_version'] == '1'
+    assert values['angle terms'] == 'not supported by the board (protocol v1)'
+    assert values['applied voltages [V]'] == '1.0000, -1.0000, 1.0000'
+    omega = rows[:, 4:7]
+    ripple, mean = np.ptp(omega, axis=0), omega.mean(axis=0)
+    expected = steady_state_speed(PARAMS.motor, V_RIPPLE)
+    # the plain voltages drive all three: the same speeds, the same gravity ripple
+    assert mean == pytest.approx([expected, -expected, expected], rel=0.01)
+    assert ripple[0] == pytest.approx(ripple[2], rel=0.25), ripple
+    assert ripple[1] == pytest.approx(ripple[2], rel=0.25), ripple
+    _check_eq10_effort(rows, (0.0, 0.0, 0.0))
+    log = rig.log('bridge')
+    # one warning line for this connection (the log holds the module's earlier bridges)
+    connection = log[log.rindex('connected to board'):]
+    assert connection.count('angle-locked voltage terms (sin_term, cos_term)') == 1, connection
+    assert 'dropped: not supported by the board (protocol v1)' in connection
+    emulator_log = rig.log('emulator')
+    assert 'host connected: protocol version 1' in emulator_log
+    assert 'rejected' not in emulator_log[emulator_log.rindex('host connected'):]
 
 
 def test_odometry_from_the_pose_sensor_is_passed_on(rig):

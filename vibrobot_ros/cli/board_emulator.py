@@ -5,7 +5,9 @@ Opens a pty pair, prints the device path the bridge should open as the first
 line of stdout (the ``--link`` path if given, else ``/dev/pts/N``), then
 serves the protocol of ``docs/hardware_protocol.md`` with the motor model of
 Eq. 11 for motors D, E, F (the platform parameters of ``--config`` /
-``--set``) until SIGINT or SIGTERM (exit status 0).  Events (host connected,
+``--set``) until SIGINT or SIGTERM (exit status 0).  It speaks protocol
+versions 1 and 2 (angle-locked voltage terms, with speed sensing), or with
+``--max-version 1`` only version 1, as an older board does.  Events (host connected,
 watchdog, rejected frames) are logged to stderr.  See
 :mod:`vibrobot_ros.hardware.emulator`.
 
@@ -20,6 +22,7 @@ import signal
 import sys
 import threading
 
+from ..hardware import protocol as P
 from ..hardware.emulator import (
     BoardCore, BoardEmulator, DEFAULT_REPORT_PERIOD_S, DEFAULT_WATCHDOG_S,
 )
@@ -47,6 +50,17 @@ def _count(text):
     return value
 
 
+def _version(text):
+    try:
+        value = int(text)
+    except ValueError:
+        raise ValueError(f'{text!r} is not an integer') from None
+    if value not in P.SUPPORTED_VERSIONS:
+        raise ValueError(f'{text!r} is not a protocol version of '
+                         f'{", ".join(str(v) for v in P.SUPPORTED_VERSIONS)}')
+    return value
+
+
 def add_parser(subparsers, common):
     """Add the ``board-emulator`` subcommand."""
     parser = subparsers.add_parser(
@@ -54,7 +68,7 @@ def add_parser(subparsers, common):
         help='emulate the motor board on a pseudo-terminal (for the hardware bridge)',
         description='Open a pseudo-terminal pair, print the device path for the hardware '
                     "bridge's 'port' parameter as the first line of stdout, and emulate the "
-                    'motor board behind it (protocol version 1, Eq. 11 motor model, board '
+                    'motor board behind it (protocol versions 1-2, Eq. 11 motor model, board '
                     'watchdog) until SIGINT/SIGTERM.')
     parser.add_argument('--link', metavar='PATH', default=None,
                         help='also create a symlink PATH to the pty (replaced atomically, '
@@ -71,6 +85,9 @@ def add_parser(subparsers, common):
                         help='default STATE report period [ms] (default %(default)s)')
     parser.add_argument('--v-max', metavar='V', default='3.0',
                         help='largest |voltage| the board applies [V] (default %(default)s)')
+    parser.add_argument('--max-version', metavar='N', default=str(P.PROTOCOL_VERSION),
+                        help='newest protocol version the board speaks: 1 emulates an older '
+                             'board (no angle-locked voltage terms) (default %(default)s)')
     fault = parser.add_argument_group('fault injection')
     fault.add_argument('--corrupt-every', metavar='N', default='0',
                        help='flip a CRC bit of every N-th frame sent (0: never)')
@@ -102,6 +119,7 @@ def run(args, params):
         garbage_every=_option('garbage-every', _count, args.garbage_every),
         drop_every=_option('drop-every', _count, args.drop_every),
         seed=_option('seed', _count, args.seed),
+        max_version=_option('max-version', _version, args.max_version),
         log=lambda text: print(f'board-emulator: {text}', file=sys.stderr, flush=True))
     if args.link and os.path.isdir(args.link):
         raise ValueError(f'--link: {args.link} is a directory')
@@ -120,7 +138,9 @@ def run(args, params):
         print(path, flush=True)
         print(f'board-emulator: serving {emulator.device}'
               f'{f" (link {args.link})" if args.link else ""}, speed sensing '
-              f'{"off" if args.no_speed_sensing else "on"}', file=sys.stderr, flush=True)
+              f'{"off" if args.no_speed_sensing else "on"}, protocol versions '
+              f'{"/".join(str(v) for v in core.versions)}',
+              file=sys.stderr, flush=True)
         emulator.serve(stop)
     finally:
         emulator.close()

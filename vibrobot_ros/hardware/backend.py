@@ -68,6 +68,7 @@ class BoardInfo:
     speed_sensing: bool = False
     position_sensing: bool = False
     current_sensing: bool = False
+    angle_terms: bool = False       # applies angle-locked voltage terms (protocol v2, bit 3)
     report_period_s: float = math.nan
     watchdog_s: float = math.nan
     v_max: float = math.nan
@@ -122,8 +123,8 @@ class SystemBackend:
         """Process input for up to ``timeout`` s; return the new MotorStates or None."""
         raise NotImplementedError
 
-    def _write(self, volts):
-        """Send the voltages (and the heartbeat when due)."""
+    def _write(self, volts, sin_term, cos_term):
+        """Send the voltages and their angle-locked terms (and the heartbeat when due)."""
         raise NotImplementedError
 
     # -- life cycle ------------------------------------------------------------------------
@@ -214,14 +215,21 @@ class SystemBackend:
             self.on_error(str(exc))
             return ReturnType.ERROR, None
 
-    def write(self, volts):
-        """Command the voltages of D, E, F [V] (ACTIVE only; INACTIVE sends a heartbeat)."""
+    def write(self, volts, sin_term=(0.0, 0.0, 0.0), cos_term=(0.0, 0.0, 0.0)):
+        """
+        Command the voltages of D, E, F [V] (ACTIVE only; INACTIVE sends a heartbeat).
+
+        Motor i is driven at ``volts[i] + sin_term[i] sin(theta_i) + cos_term[i]
+        cos(theta_i)``; a board that cannot apply the angle-locked terms
+        (``info.angle_terms`` false) gets ``volts`` alone.
+        """
+        zero = (0.0, 0.0, 0.0)
         if self.state is BackendState.INACTIVE:
-            volts = (0.0, 0.0, 0.0)
+            volts, sin_term, cos_term = zero, zero, zero
         elif self.state is not BackendState.ACTIVE:
             return ReturnType.ERROR
         try:
-            self._write(volts)
+            self._write(volts, sin_term, cos_term)
         except HardwareError as exc:
             self.on_error(str(exc))
             return ReturnType.ERROR

@@ -3,16 +3,24 @@ Motor-board emulator: the protocol of ``docs/hardware_protocol.md`` behind a pse
 
 :class:`BoardCore` is the board's logic, bytes in / bytes out at given times,
 so tests can drive it without a clock: the handshake (HELLO -> HELLO_ACK with
-version negotiation), ENABLE, SET_VOLTAGES (clamped to ``v_max``; non-finite
-values refused with ERROR OUT_OF_RANGE), HEARTBEAT -> ACK, a STATE report
+version negotiation, protocol versions 1 and 2, or 1 only with
+``max_version=1``, an older board), ENABLE, SET_VOLTAGES (clamped to
+``v_max``, the angle-locked terms of version 2 scaled down so that |V| +
+hypot(S, C) <= ``v_max``; non-finite values refused with ERROR OUT_OF_RANGE),
+HEARTBEAT -> ACK, a STATE report
 every report period, ERROR frames for what it refuses, and the board
 watchdog: with no valid frame from the host for the watchdog time the motors
 get 0 V (STATE flag WATCHDOG, one ERROR WATCHDOG frame) until the next
 SET_VOLTAGES.  The motors are three DC motors of Eq. 11
 (:class:`~vibrobot_ros.hardware.motor_bank.MotorBank`, the core's motor
-model) under the applied voltages.  Without speed sensing
-(``speed_sensing=False``) the board senses nothing: STATE carries the applied
-voltages only.
+model) under the applied voltages V + S sin(theta) + C cos(theta) (the board
+computes the angle-locked part from its angle sensor; the model does so
+exactly, as a PWM far faster than the revolution would).  Without speed
+sensing (``speed_sensing=False``) the board senses nothing: STATE carries the
+applied voltages only, HELLO_ACK advertises no capability, and it refuses
+non-zero angle-locked terms (ERROR OUT_OF_RANGE: it has no angle to lock
+them to); so does a version-2 session of a board whose HELLO_ACK lacks
+capability bit 3.  STATE's ``voltage`` is the applied V (the mean part).
 
 Fault injection (for tests of the host's decoder): ``corrupt_every`` N
 flips a CRC bit of every N-th frame sent, ``garbage_every`` N sends 5-40
@@ -55,7 +63,8 @@ class BoardCore:
 
     def __init__(self, params, speed_sensing=True, watchdog_s=DEFAULT_WATCHDOG_S,
                  report_period_s=DEFAULT_REPORT_PERIOD_S, v_max=3.0, corrupt_every=0,
-                 garbage_every=0, drop_every=0, seed=0, log=None):
+                 garbage_every=0, drop_every=0, seed=0, log=None,
+                 max_version=P.PROTOCOL_VERSION):
         for name, value in (('watchdog_s', watchdog_s), ('report_period_s', report_period_s),
                             ('v_max', v_max)):
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
@@ -64,6 +73,11 @@ class BoardCore:
                             ('drop_every', drop_every)):
             if not isinstance(value, int) or value < 0:
                 raise ValueError(f'{name} must be an integer >= 0, got {value!r}')
+        self.versions = tuple(v for v in P.SUPPORTED_VERSIONS
+                              if isinstance(max_version, int) and v <= max_version)
+        if not self.versions:
+            raise ValueError(f'max_version must be an integer >= {P.SUPPORTED_VERSIONS[0]}, '
+                             f'got {max_version!r}')
         self.motors = MotorBank(params)
         self.speed_sensing = bool(speed_sensing)
         self.capabilities = (P.CAP_SPEED | P.CAP_POSITION | P.CAP_CURRENT
@@ -88,7 +102,7 @@ class BoardCore:
         self.configured = False
         self.enabled = False
         self.watchdog_tripped = False
-        self.version = P.PROTOCOL_VERSION
+        self.version = self.versions[-1]
         self.watchdog_s = self.default_watchdog_s
         self.report_period_s = self.default_report_period_s
         self.last_rx = None
@@ -143,8 +157,21 @@ class BoardCore:
             out += self._handle(frame, now)
         return out
 
+    @property
+    def angle_terms(self):
+        """True if this session applies angle-locked terms (capability bit 3)."""
+        return bool(self.session_capabilities & P.CAP_ANGLE_TERMS)
+
+    @property
+    def session_capabilities(self):
+        """Capabilities advertised in HELLO_ACK for the negotiated version."""
+        caps = self.capabilities
+        if caps & P.CAP_POSITION and self.version >= P.ANGLE_TERMS_VERSION:
+            caps |= P.CAP_ANGLE_TERMS
+        return caps
+
     def _handle(self, frame, now):
-        versions = (self.version,) if self.configured else P.SUPPORTED_VERSIONS
+        versions = (self.version,) if self.configured else self.versions
         try:
             msg = P.decode_message(frame, versions)
         except P.ProtocolError as exc:
@@ -171,11 +198,15 @@ class BoardCore:
         if isinstance(msg, P.SetVoltages):
             if not self.enabled:
                 return self._error(P.ErrorCode.NOT_ENABLED, frame)
-            volts = np.array(msg.volts, dtype=float)
-            if not np.all(np.isfinite(volts)):
+            values = np.array([msg.volts, msg.sin_term, msg.cos_term], dtype=float)
+            if not np.all(np.isfinite(values)):
                 self.malformed += 1
                 return self._error(P.ErrorCode.OUT_OF_RANGE, frame)
-            self.motors.set_voltages(np.clip(volts, -self.v_max, self.v_max))
+            if msg.has_terms and not self.angle_terms:
+                self.malformed += 1
+                self._log('rejected SET_VOLTAGES: angle-locked terms without angle sensing')
+                return self._error(P.ErrorCode.OUT_OF_RANGE, frame)
+            self.motors.set_voltages(*P.clamp_voltages(*values, self.v_max))
             if self.watchdog_tripped:
                 self._log('commands resumed after the watchdog')
             self.watchdog_tripped = False
@@ -183,10 +214,10 @@ class BoardCore:
         return b''
 
     def _hello(self, msg, frame, now):
-        version = P.negotiate_version(msg.min_version, msg.max_version)
+        version = P.negotiate_version(msg.min_version, msg.max_version, self.versions)
         if version is None:
             self._log(f'HELLO for versions {msg.min_version}-{msg.max_version}: unsupported')
-            return self._error(P.ErrorCode.UNSUPPORTED_VERSION, frame, P.PROTOCOL_VERSION)
+            return self._error(P.ErrorCode.UNSUPPORTED_VERSION, frame, self.versions[-1])
         self._disconnect()
         self.configured = True
         self.version = version
@@ -201,8 +232,9 @@ class BoardCore:
         self.last_host_seq = frame.seq
         self.next_report = now + self.report_period_s
         self._log(f'host connected: protocol version {version}, report period '
-                  f'{self.report_period_s * 1e3:g} ms, watchdog {self.watchdog_s * 1e3:g} ms')
-        return self._frame(P.HelloAck(version, 3, self.capabilities,
+                  f'{self.report_period_s * 1e3:g} ms, watchdog {self.watchdog_s * 1e3:g} ms, '
+                  f'angle-locked terms {"on" if self.angle_terms else "off"}')
+        return self._frame(P.HelloAck(version, 3, self.session_capabilities,
                                       int(round(self.report_period_s * 1e6)),
                                       int(round(self.watchdog_s * 1e3)), self.v_max, BOARD_ID))
 

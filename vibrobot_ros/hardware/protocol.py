@@ -1,5 +1,5 @@
 """
-The motor-board serial protocol (version 1): frames, CRC, messages, a streaming decoder.
+The motor-board serial protocol (versions 1 and 2): frames, CRC, messages, a streaming decoder.
 
 ``docs/hardware_protocol.md`` is the specification a firmware implements; this
 module is its reference implementation, used by the host
@@ -24,6 +24,14 @@ hidden in garbage is not lost.  It counts accepted frames, rejected frames by
 reason and discarded bytes.  :func:`decode_message` turns a frame into a
 message object and raises :class:`ProtocolError` (with the protocol's error
 code) for an unknown type, a wrong payload length or an unsupported version.
+
+Versions: 1 and 2 differ in SET_VOLTAGES only.  Version 1 carries the three
+voltages V (12 bytes); version 2 adds the angle-locked terms S and C of each
+motor (36 bytes), which the board applies as V + S sin(theta) + C cos(theta)
+at the motor angle theta (HELLO_ACK capability :data:`CAP_ANGLE_TERMS`).  A
+message whose payload depends on the version has ``FORMATS`` (version ->
+struct) instead of ``FORMAT``, and its ``pack`` / ``unpack`` take the version;
+:func:`payload_format` returns the struct of any message for a version.
 """
 
 import binascii
@@ -33,21 +41,24 @@ import struct
 from typing import NamedTuple, Tuple
 
 __all__ = [
-    'Ack', 'angle_to_counts', 'CAP_CURRENT', 'CAP_POSITION', 'CAP_SPEED', 'ERROR_NAMES',
-    'Enable', 'Error', 'ErrorCode', 'FLAG_CURRENT_VALID', 'FLAG_ENABLED', 'FLAG_FAULT',
-    'FLAG_POSITION_VALID', 'FLAG_SPEED_VALID', 'FLAG_WATCHDOG', 'Frame', 'FrameDecoder',
-    'FrameEncoder', 'Heartbeat', 'Hello', 'HelloAck', 'MAX_PAYLOAD', 'MESSAGES', 'MsgType',
-    'POSITION_COUNTS_PER_TURN', 'PROTOCOL_VERSION', 'PositionUnwrapper', 'ProtocolError',
-    'SUPPORTED_VERSIONS', 'SetVoltages', 'State', 'SYNC', 'crc16_ccitt', 'decode_message',
-    'encode_frame', 'negotiate_version', 'sequence_gap',
+    'Ack', 'ANGLE_TERMS_VERSION', 'angle_to_counts', 'CAP_ANGLE_TERMS', 'CAP_CURRENT',
+    'CAP_POSITION', 'CAP_SPEED', 'clamp_voltages', 'ERROR_NAMES', 'Enable', 'Error',
+    'ErrorCode', 'FLAG_CURRENT_VALID', 'FLAG_ENABLED', 'FLAG_FAULT', 'FLAG_POSITION_VALID',
+    'FLAG_SPEED_VALID', 'FLAG_WATCHDOG', 'Frame', 'FrameDecoder', 'FrameEncoder', 'Heartbeat',
+    'Hello', 'HelloAck', 'MAX_PAYLOAD', 'MESSAGES', 'MsgType', 'POSITION_COUNTS_PER_TURN',
+    'PROTOCOL_VERSION', 'PositionUnwrapper', 'ProtocolError', 'SUPPORTED_VERSIONS',
+    'SetVoltages', 'State', 'SYNC', 'crc16_ccitt', 'decode_message', 'encode_frame',
+    'negotiate_version', 'payload_format', 'sequence_gap',
 ]
 
 #: Start of every frame.
 SYNC = b'\xa5\x5a'
 #: Protocol version this implementation speaks (the newest it knows).
-PROTOCOL_VERSION = 1
+PROTOCOL_VERSION = 2
 #: Versions this implementation can speak, oldest to newest.
-SUPPORTED_VERSIONS = (1,)
+SUPPORTED_VERSIONS = (1, 2)
+#: First version whose SET_VOLTAGES carries the angle-locked terms.
+ANGLE_TERMS_VERSION = 2
 #: Longest payload a receiver accepts [bytes]; a longer LEN is a rejected frame.
 MAX_PAYLOAD = 128
 #: Bytes of a frame around its payload: sync (2), LEN, VER, TYPE, SEQ, CRC (2).
@@ -94,6 +105,8 @@ ERROR_NAMES = {v: k for k, v in vars(ErrorCode).items() if not k.startswith('_')
 CAP_SPEED = 0x01
 CAP_POSITION = 0x02
 CAP_CURRENT = 0x04
+#: Angle-locked voltage terms applied (version 2 SET_VOLTAGES; needs position sensing).
+CAP_ANGLE_TERMS = 0x08
 
 # STATE flag bits
 FLAG_SPEED_VALID = 0x01
@@ -107,6 +120,47 @@ FLAG_FAULT = 0x20
 def crc16_ccitt(data, crc=0xFFFF):
     """Return the CRC-16/CCITT-FALSE of ``data`` (0x1021, init 0xFFFF; '123456789' -> 0x29B1)."""
     return binascii.crc_hqx(bytes(data), crc)
+
+
+def clamp_voltages(volts, sin_term, cos_term, v_max):
+    """
+    Apply the board's clamping rule; return ``(volts, sin_term, cos_term)`` as float tuples.
+
+    Per motor: V is clamped to +-``v_max`` first; then the amplitude
+    hypot(S, C) is scaled down (S and C by the same factor) so that
+    |V| + hypot(S, C) <= ``v_max``.  The inputs must be finite.
+    """
+    out_v, out_s, out_c = [], [], []
+    for v, s, c in zip(volts, sin_term, cos_term):
+        v, s, c = float(v), float(s), float(c)
+        v = min(max(v, -v_max), v_max)
+        amplitude = math.hypot(s, c)
+        room = v_max - abs(v)
+        if amplitude > room:
+            scale = room / amplitude
+            s, c = s * scale, c * scale
+        out_v.append(v)
+        out_s.append(s)
+        out_c.append(c)
+    return tuple(out_v), tuple(out_s), tuple(out_c)
+
+
+def payload_format(cls, version):
+    """
+    Return the payload struct of message class ``cls`` in protocol ``version``.
+
+    Raises :class:`ProtocolError` (UNSUPPORTED_VERSION) for a message whose
+    layout depends on the version and that has none for ``version``.
+    """
+    formats = getattr(cls, 'FORMATS', None)
+    if formats is None:
+        return cls.FORMAT
+    try:
+        return formats[version]
+    except KeyError:
+        raise ProtocolError(ErrorCode.UNSUPPORTED_VERSION,
+                            f'{cls.__name__} has no layout in protocol version {version}'
+                            ) from None
 
 
 def encode_frame(msg_type, payload, seq, version=PROTOCOL_VERSION):
@@ -220,7 +274,9 @@ class FrameEncoder:
 
     def encode(self, message):
         """Return the frame bytes of ``message`` (an object of :data:`MESSAGES`)."""
-        data = encode_frame(message.TYPE, message.pack(), self.seq, self.version)
+        payload = (message.pack(self.version) if hasattr(message, 'FORMATS')
+                   else message.pack())
+        data = encode_frame(message.TYPE, payload, self.seq, self.version)
         self.seq = (self.seq + 1) & 0xFF
         self.frames += 1
         return data
@@ -280,20 +336,45 @@ class HelloAck:
 
 @dataclass(frozen=True)
 class SetVoltages:
-    """SET_VOLTAGES (host -> board): armature voltages of motors D, E, F [V]."""
+    """
+    SET_VOLTAGES (host -> board): voltages of motors D, E, F and their angle-locked terms [V].
+
+    Motor i is driven at ``volts[i] + sin_term[i] sin(theta_i) + cos_term[i]
+    cos(theta_i)``.  Version 1 carries ``volts`` only (the terms must be 0 to
+    pack it); version 2 carries all nine values (``V_D, V_E, V_F, S_D, S_E,
+    S_F, C_D, C_E, C_F``).
+    """
 
     TYPE = MsgType.SET_VOLTAGES
-    FORMAT = struct.Struct('<3f')
+    FORMATS = {1: struct.Struct('<3f'), 2: struct.Struct('<9f')}
     volts: Tuple[float, float, float]
+    sin_term: Tuple[float, float, float] = (0.0, 0.0, 0.0)
+    cos_term: Tuple[float, float, float] = (0.0, 0.0, 0.0)
 
-    def pack(self):
-        """Return the payload bytes."""
-        return self.FORMAT.pack(*(float(v) for v in self.volts))
+    @property
+    def has_terms(self):
+        """True if any angle-locked term is not 0."""
+        return any(float(x) != 0.0 for x in tuple(self.sin_term) + tuple(self.cos_term))
+
+    def pack(self, version=PROTOCOL_VERSION):
+        """Return the payload bytes in protocol ``version``."""
+        fmt = payload_format(type(self), version)
+        if version < ANGLE_TERMS_VERSION:
+            if self.has_terms:
+                raise ValueError(f'SET_VOLTAGES of protocol version {version} carries no '
+                                 'angle-locked terms: send them as 0 (or negotiate version '
+                                 f'{ANGLE_TERMS_VERSION})')
+            return fmt.pack(*(float(v) for v in self.volts))
+        return fmt.pack(*(float(v) for v in
+                          tuple(self.volts) + tuple(self.sin_term) + tuple(self.cos_term)))
 
     @classmethod
-    def unpack(cls, payload):
-        """Build the message from a payload."""
-        return cls(tuple(cls.FORMAT.unpack(payload)))
+    def unpack(cls, payload, version=PROTOCOL_VERSION):
+        """Build the message from a payload of protocol ``version``."""
+        values = payload_format(cls, version).unpack(payload)
+        if version < ANGLE_TERMS_VERSION:
+            return cls(tuple(values))
+        return cls(tuple(values[0:3]), tuple(values[3:6]), tuple(values[6:9]))
 
 
 @dataclass(frozen=True)
@@ -440,10 +521,13 @@ def decode_message(frame, versions=SUPPORTED_VERSIONS):
         raise ProtocolError(ErrorCode.UNSUPPORTED_VERSION,
                             f'{cls.__name__} frame of protocol version {frame.version}, '
                             f'expected {"/".join(str(v) for v in versions)}')
-    if len(frame.payload) != cls.FORMAT.size:
+    fmt = payload_format(cls, frame.version)
+    if len(frame.payload) != fmt.size:
         raise ProtocolError(ErrorCode.BAD_PAYLOAD,
                             f'{cls.__name__} payload of {len(frame.payload)} bytes, expected '
-                            f'{cls.FORMAT.size}')
+                            f'{fmt.size} (protocol version {frame.version})')
+    if hasattr(cls, 'FORMATS'):
+        return cls.unpack(frame.payload, frame.version)
     return cls.unpack(frame.payload)
 
 

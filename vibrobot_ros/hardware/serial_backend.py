@@ -1,13 +1,15 @@
 """
-The backend contract over a serial port (pyserial), speaking protocol version 1.
+The backend contract over a serial port (pyserial), speaking protocol versions 1 and 2.
 
 :class:`SerialBackend` implements :class:`~.backend.SystemBackend`:
 
 - ``on_configure``: opens ``port`` (8N1, ``baud``; a pty or USB CDC port
   ignores the rate), flushes stale input, sends HELLO (version range,
   requested report period and watchdog) every 0.1 s until HELLO_ACK, for at
-  most ``handshake_timeout_s``; the acknowledged capabilities say whether the
-  board senses speeds.
+  most ``handshake_timeout_s``.  The board picks the newest common version;
+  the acknowledged version and capabilities say whether the board senses
+  speeds and whether it applies angle-locked voltage terms (version 2 and
+  capability bit 3: ``info.angle_terms``).
 - ``on_activate`` / ``on_deactivate``: ENABLE 1 / SET_VOLTAGES 0 + ENABLE 0,
   each confirmed by an ACK.
 - ``read``: takes what the port has (waiting up to ``timeout``), decodes
@@ -18,10 +20,15 @@ The backend contract over a serial port (pyserial), speaking protocol version 1.
   for ``link_timeout_s``, or the port failing (a vanished pty reads EIO), is
   an error; so is a write that cannot go out within ``link_timeout_s``
   (the board does not read).
-- ``write``: clamps to the board's ``v_max`` (counted), sends SET_VOLTAGES
-  when the values change (or the board reports its watchdog tripped) and
-  otherwise a HEARTBEAT every ``heartbeat_period_s``, so the board's
-  watchdog stays fed; INACTIVE, it sends heartbeats only.
+- ``write(volts, sin_term, cos_term)``: drops the angle-locked terms if the
+  board cannot apply them (counted in ``angle_terms_dropped``), clamps as the
+  board does (V to +-``v_max``, then the terms' amplitude so that |V| +
+  hypot(S, C) <= ``v_max``; counted in ``clamped``), sends SET_VOLTAGES (in
+  the negotiated version's layout) when the values change (or the board
+  reports its watchdog tripped) and otherwise a HEARTBEAT every
+  ``heartbeat_period_s``, so the board's watchdog stays fed; INACTIVE, it
+  sends heartbeats only.  ``sent_terms`` holds the (sin, cos) terms the
+  board was last given (zeros whenever it holds 0 V).
 - ``on_error`` (via the base class): best effort SET_VOLTAGES 0 + ENABLE 0,
   then the port is closed.
 
@@ -43,6 +50,7 @@ from .backend import SystemBackend
 __all__ = ['SerialBackend']
 
 HELLO_RETRY_S = 0.1
+_ZERO = (0.0, 0.0, 0.0)
 #: How fast the board-to-host clock offset may grow [s/s]: crystal drift (100 ppm).
 CLOCK_DRIFT = 1e-4
 
@@ -76,6 +84,7 @@ class SerialBackend(SystemBackend):
         self.encoder = P.FrameEncoder()
         self._unwrap = [P.PositionUnwrapper() for _ in range(3)]
         self._last_sent = None
+        self.sent_terms = ((0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
         self._last_tx = -math.inf
         self._last_rx = -math.inf
         self._last_board_seq = None
@@ -83,7 +92,8 @@ class SerialBackend(SystemBackend):
         self._acks = []
         self.configurations = 0
         self.counters = dict(frames_sent=0, reports=0, malformed=0, sequence_gaps=0,
-                             board_rx_errors=0, board_errors=0, heartbeats=0, clamped=0)
+                             board_rx_errors=0, board_errors=0, heartbeats=0, clamped=0,
+                             angle_terms_dropped=0)
         self.last_board_error = ''
         self.latest = None
         self._reset_clock()
@@ -231,6 +241,10 @@ class SerialBackend(SystemBackend):
             ack = self._await(lambda m: isinstance(m, P.HelloAck), self.handshake_timeout_s,
                               'HELLO_ACK (is a board running this protocol on the port?)',
                               resend=hello)
+            if ack.version not in P.SUPPORTED_VERSIONS:
+                raise HardwareError(f'{self.port}: the board chose protocol version '
+                                    f'{ack.version}, not one of the offered '
+                                    f'{P.SUPPORTED_VERSIONS[0]}-{P.PROTOCOL_VERSION}')
         except HardwareError:
             self._close()
             raise
@@ -239,6 +253,7 @@ class SerialBackend(SystemBackend):
             u.reset()
         self._reset_clock()
         self._last_sent = None
+        self.sent_terms = (_ZERO, _ZERO)
         self._last_rx = self.clock()
         self.configurations += 1
         return BoardInfo(board_id=ack.board_id, protocol_version=ack.version,
@@ -246,16 +261,20 @@ class SerialBackend(SystemBackend):
                          speed_sensing=bool(ack.capabilities & P.CAP_SPEED),
                          position_sensing=bool(ack.capabilities & P.CAP_POSITION),
                          current_sensing=bool(ack.capabilities & P.CAP_CURRENT),
+                         angle_terms=(ack.version >= P.ANGLE_TERMS_VERSION
+                                      and bool(ack.capabilities & P.CAP_ANGLE_TERMS)),
                          report_period_s=ack.report_period_us * 1e-6,
                          watchdog_s=ack.watchdog_ms * 1e-3, v_max=ack.v_max)
 
     def _activate(self):
         self._acked(P.Enable(True))
-        self._last_sent = (0.0, 0.0, 0.0)
+        self._last_sent = (_ZERO, _ZERO, _ZERO)
+        self.sent_terms = (_ZERO, _ZERO)
 
     def _deactivate(self):
-        self._send(P.SetVoltages((0.0, 0.0, 0.0)))
-        self._last_sent = (0.0, 0.0, 0.0)
+        self._send(P.SetVoltages(_ZERO))
+        self._last_sent = (_ZERO, _ZERO, _ZERO)
+        self.sent_terms = (_ZERO, _ZERO)
         self._acked(P.Enable(False))
 
     def _cleanup(self):
@@ -263,12 +282,13 @@ class SerialBackend(SystemBackend):
 
     def _safe_state(self):
         if self._serial is not None:
-            for message in (P.SetVoltages((0.0, 0.0, 0.0)), P.Enable(False)):
+            for message in (P.SetVoltages(_ZERO), P.Enable(False)):
                 try:
                     self._send(message)
                 except HardwareError:
                     break
         self._last_sent = None
+        self.sent_terms = (_ZERO, _ZERO)
         self._close()
 
     def _read(self, timeout):
@@ -287,6 +307,7 @@ class SerialBackend(SystemBackend):
         self.latest = self._states(newest)
         if self.latest.watchdog_tripped:
             self._last_sent = None      # the board holds 0 V until the next SET_VOLTAGES
+            self.sent_terms = (_ZERO, _ZERO)
         return self.latest
 
     def _states(self, msg):
@@ -308,19 +329,24 @@ class SerialBackend(SystemBackend):
                            extra={'board_time_us': msg.board_time_us,
                                   'last_host_seq': msg.last_host_seq})
 
-    def _write(self, volts):
-        vmax = self.info.v_max
-        out = []
-        for v in volts:
-            v = float(v)
-            if math.isfinite(vmax) and abs(v) > vmax:
-                v = math.copysign(vmax, v)
-                self.counters['clamped'] += 1
-            out.append(v)
-        out = tuple(out)
+    def _write(self, volts, sin_term, cos_term):
+        volts = tuple(float(v) for v in volts)
+        terms = (tuple(float(x) for x in sin_term), tuple(float(x) for x in cos_term))
+        if not self.info.angle_terms:
+            if any(x != 0.0 for t in terms for x in t):
+                self.counters['angle_terms_dropped'] += 1
+            terms = (_ZERO, _ZERO)
+        asked = (volts,) + terms
+        if math.isfinite(self.info.v_max):
+            out = P.clamp_voltages(*asked, self.info.v_max)
+            self.counters['clamped'] += sum(
+                a != b for row_a, row_b in zip(asked, out) for a, b in zip(row_a, row_b))
+        else:
+            out = asked
         if self.state is BackendState.ACTIVE and out != self._last_sent:
-            self._send(P.SetVoltages(out))
+            self._send(P.SetVoltages(*out))
             self._last_sent = out
+            self.sent_terms = out[1:]
         elif self.clock() - self._last_tx >= self.heartbeat_period_s:
             self._send(P.Heartbeat(int(self.clock() * 1e3) & 0xFFFFFFFF))
             self.counters['heartbeats'] += 1

@@ -11,19 +11,27 @@ The motor side is the simulator's (same topics, types and QoS, so the driver
 and the planner do not know which one runs):
 
 - subscribes ``/motors/voltage_command`` (vibrobot_interfaces/MotorCommand,
-  mode VOLTAGE), checked as the simulator checks it (mode, 3 finite numbers,
-  no subnormal values, |V| <= 10 V_nominal); the board clamps to its own
-  ``v_max`` (counted in /diagnostics).  No valid command for
-  ``command_timeout_s``: 0 V.
+  mode VOLTAGE), checked as the simulator checks it (mode, 3 finite numbers
+  in ``value``, ``sin_term`` and ``cos_term``, no subnormal values, |V| <= 10
+  V_nominal, also at the peak |V| + hypot(S, C)); a rejected command is
+  logged (throttled, naming the field) and the previous one stays in force.
+  The angle-locked terms go to the board in protocol version 2's
+  SET_VOLTAGES (the board applies V + S sin(theta) + C cos(theta) from its
+  angle sensor); a board that cannot apply them (protocol version 1, or no
+  capability bit 3) gets the plain voltages, with one warning per connection
+  and /diagnostics ``angle terms`` saying so.  The board clamps to its own
+  ``v_max`` (the host clamps alike and counts it in /diagnostics).  No valid
+  command for ``command_timeout_s``: 0 V, terms 0.
 - publishes ``/joint_states`` (``motor_d/e/f``: angle [rad, unwrapped], speed
   [rad/s], torque [N m]; stamped with the time the board sampled them, on the
   node's clock) for the newest STATE report of the board: sensed where
   the board senses (its HELLO_ACK capabilities) and ``speed_source`` is
   ``sensed``; otherwise estimated by the motor model of Eq. 11
   (:class:`~vibrobot_ros.hardware.motor_bank.MotorBank`) under the voltages
-  the board reports as applied.  Torque: k_T i from the sensed current, or
-  Eq. 10 from the voltage and speed.  /diagnostics says which
-  (``speed_source``: ``sensed`` / ``estimated``).
+  the board reports as applied and the angle-locked terms the bridge sent.
+  Torque: k_T i from the sensed current, or Eq. 10 from the applied voltage
+  at the motor angle (angle-locked terms included) and the speed.
+  /diagnostics says which (``speed_source``: ``sensed`` / ``estimated``).
 - republishes ``/odom`` (nav_msgs/Odometry, ``odom`` -> ``base_link``) and
   ``/tf`` from an external pose sensor on ``pose_topic`` (default
   ``/pose_sensor/pose``), of type geometry_msgs/PoseStamped (the twist is
@@ -31,7 +39,8 @@ and the planner do not know which one runs):
   ``pose_type:=Odometry``, nav_msgs/Odometry (pose and twist passed on).
 - publishes ``/diagnostics`` (status ``<node>: motor board``) at 1 Hz and at
   each change of the backend state: state (unconfigured / inactive / active /
-  error), speed source, board id and protocol version, frame counters
+  error), speed source, board id and protocol version, whether the
+  angle-locked terms are applied (``angle terms``), frame counters
   (received, sent, CRC and length errors, discarded bytes, malformed frames,
   sequence gaps, the board's own rejected frames), errors.
 
@@ -67,7 +76,7 @@ from vibrobot_interfaces.msg import MotorCommand
 
 from .common import (
     declare_platform_parameters, DEFAULT_QOS, double_descriptor, MOTOR_NAMES,
-    run_until_signal, validate_motor_command,
+    run_until_signal, subnormal_reason, validate_angle_terms, validate_motor_command,
 )
 from ..hardware.backend import BackendState
 from ..hardware.motor_bank import MotorBank
@@ -108,8 +117,10 @@ class HardwareBridgeNode(Node):
         self._lock = threading.Lock()
         self._stop = threading.Event()
         self._command = np.zeros(3)
+        self._terms = (np.zeros(3), np.zeros(3))    # commanded sin_term, cos_term [V]
         self._command_t = None          # monotonic time of the newest valid command
         self._command_timeouts = 0
+        self._terms_warned = False      # the 'terms dropped' warning of this connection
         self._rejected = 0
         self._last_rejection = ''
         self._rejected_poses = 0
@@ -240,17 +251,10 @@ class HardwareBridgeNode(Node):
         """Validate a MotorCommand (as the simulator does) and make it the board's command."""
         ok, reason, values = validate_motor_command(msg, expected_mode=MotorCommand.VOLTAGE)
         if ok:
-            tiny = np.flatnonzero((values != 0.0) & (np.abs(values) < np.finfo(float).tiny))
-            limit = MAX_VOLTAGE_FACTOR * self._params.motor.V_nominal
-            worst = int(np.argmax(np.abs(values)))
-            if tiny.size:
-                ok = False
-                reason = (f"field 'value[{int(tiny[0])}]' = {values[tiny[0]]!r} is subnormal: "
-                          'garbage from a publisher that set fewer than 3 values?')
-            elif abs(values[worst]) > limit:
-                ok = False
-                reason = (f"field 'value[{worst}]' = {values[worst]:g} V exceeds "
-                          f'{limit:g} V ({MAX_VOLTAGE_FACTOR:g} x V_nominal)')
+            ok, reason, sin_term, cos_term = validate_angle_terms(msg)
+        if ok:
+            reason = self._check_limits(values, sin_term, cos_term)
+            ok = not reason
         if not ok:
             with self._lock:
                 self._rejected += 1
@@ -260,7 +264,27 @@ class HardwareBridgeNode(Node):
             return
         with self._lock:
             self._command = values
+            self._terms = (sin_term, cos_term)
             self._command_t = time.monotonic()
+
+    def _check_limits(self, values, sin_term, cos_term):
+        """Return why finite command arrays are refused (subnormal, too large), or ''."""
+        tiny = subnormal_reason((('value', values), ('sin_term', sin_term),
+                                 ('cos_term', cos_term)))
+        if tiny:
+            return tiny
+        limit = MAX_VOLTAGE_FACTOR * self._params.motor.V_nominal
+        worst = int(np.argmax(np.abs(values)))
+        if abs(values[worst]) > limit:
+            return (f"field 'value[{worst}]' = {values[worst]:g} V exceeds "
+                    f'{limit:g} V ({MAX_VOLTAGE_FACTOR:g} x V_nominal)')
+        peak = np.abs(values) + np.hypot(sin_term, cos_term)
+        i = int(np.argmax(peak))
+        if peak[i] > limit:
+            return (f"fields 'value[{i}]', 'sin_term[{i}]', 'cos_term[{i}]' give a peak "
+                    f'voltage {peak[i]:g} V above {limit:g} V ({MAX_VOLTAGE_FACTOR:g} x '
+                    'V_nominal)')
+        return ''
 
     def pose_callback(self, msg):
         """Republish an external pose (PoseStamped or Odometry) as /odom and /tf."""
@@ -309,27 +333,61 @@ class HardwareBridgeNode(Node):
             self._tf_pub.publish(TFMessage(transforms=[tf]))
 
     # -- the I/O loop (its own thread) --------------------------------------------------------
+    def _clear_command(self):
+        """Forget the command: 0 V and no angle-locked terms (call with the lock held)."""
+        self._command = np.zeros(3)
+        self._terms = (np.zeros(3), np.zeros(3))
+        self._command_t = None
+
     def _current_command(self):
-        """Return the voltages to apply now (0 after command_timeout_s without a command)."""
+        """
+        Return ``(volts, sin_term, cos_term)`` to apply now.
+
+        All 0 before the first command and after command_timeout_s without one.
+        """
         timeout = self._settings['command_timeout_s']
         with self._lock:
             if self._command_t is None:
-                return np.zeros(3)
+                return np.zeros(3), np.zeros(3), np.zeros(3)
             if timeout > 0 and time.monotonic() - self._command_t >= timeout:
-                self._command = np.zeros(3)
-                self._command_t = None
+                self._clear_command()
                 self._command_timeouts += 1
                 self.get_logger().warning(
                     f'no valid command on {TOPIC_COMMAND} for {timeout:g} s: all motors 0 V')
-                return np.zeros(3)
-            return self._command
+                return np.zeros(3), np.zeros(3), np.zeros(3)
+            return self._command, self._terms[0], self._terms[1]
+
+    def _angle_terms_status(self):
+        """Return (supported, text) for the board's handling of the angle-locked terms."""
+        info = self._backend.info
+        if info.angle_terms:
+            return True, 'applied'
+        if info.protocol_version < 2:
+            why = f'protocol v{info.protocol_version}'
+        elif not info.position_sensing:
+            why = 'no angle sensing'
+        else:
+            why = 'no capability bit 3'
+        return False, f'not supported by the board ({why})'
+
+    def _write(self, b):
+        """Send the current command; warn once per connection if its terms are dropped."""
+        volts, sin_term, cos_term = self._current_command()
+        if not self._terms_warned and (np.any(sin_term != 0.0) or np.any(cos_term != 0.0)):
+            supported, text = self._angle_terms_status()
+            if not supported:
+                self._terms_warned = True
+                self.get_logger().warning(
+                    f'angle-locked voltage terms (sin_term, cos_term) on {TOPIC_COMMAND} '
+                    f'dropped: {text}, board {b.info.board_id!r}; it gets the plain voltages')
+        b.write(volts, sin_term, cos_term)
 
     def _on_connected(self):
         b = self._backend
         info = b.info
         with self._lock:
-            self._command = np.zeros(3)     # a command from before the outage is stale
-            self._command_t = None
+            self._clear_command()           # a command from before the outage is stale
+        self._terms_warned = False
         self._model.reset()
         self._report_t = None
         if self._settings['speed_source'] == 'model':
@@ -345,7 +403,8 @@ class HardwareBridgeNode(Node):
             f'connected to board {info.board_id!r} on {b.port}: protocol version '
             f'{info.protocol_version}, reports every {info.report_period_s * 1e3:g} ms, board '
             f'watchdog {info.watchdog_s * 1e3:g} ms, v_max {info.v_max:g} V, speeds '
-            f'{self._speed_source}')
+            f'{self._speed_source}, angle-locked voltage terms '
+            f'{self._angle_terms_status()[1]}')
 
     def _run(self):
         b = self._backend
@@ -383,7 +442,7 @@ class HardwareBridgeNode(Node):
                 return
         ok, states = b.read(READ_WAIT_S)
         if b.state is BackendState.ACTIVE:
-            b.write(self._current_command())
+            self._write(b)
         if b.state is not BackendState.ACTIVE:
             self._lost(b)
             return
@@ -392,8 +451,7 @@ class HardwareBridgeNode(Node):
 
     def _lost(self, b):
         with self._lock:
-            self._command = np.zeros(3)
-            self._command_t = None
+            self._clear_command()
         self._logged_error = (b.last_error, time.monotonic())
         self.get_logger().error(
             f'motor board link failed: {b.last_error}; motors commanded 0 V, reconnecting '
@@ -408,10 +466,16 @@ class HardwareBridgeNode(Node):
     def _publish_joints(self, st):
         m = self._params.motor
         volts = np.array(st.voltages)
+        # the angle-locked terms the board was given (STATE carries the mean part V only)
+        if st.enabled and not st.watchdog_tripped:
+            sin_term, cos_term = (np.array(t, dtype=float) for t in getattr(
+                self._backend, 'sent_terms', ((0.0, 0.0, 0.0), (0.0, 0.0, 0.0))))
+        else:
+            sin_term, cos_term = np.zeros(3), np.zeros(3)
         # the model integrates the previous report's voltages up to this report
         if self._report_t is not None:
             self._model.advance(max(st.stamp - self._report_t, 0.0))
-        self._model.set_voltages(volts)
+        self._model.set_voltages(volts, sin_term, cos_term)
         self._report_t = st.stamp
         self._watchdog_tripped = st.watchdog_tripped
         sensed = self._speed_source == 'sensed' and st.velocities is not None
@@ -423,8 +487,9 @@ class HardwareBridgeNode(Node):
             omega, theta = self._model.omega.copy(), self._model.theta.copy()
         if sensed and st.currents is not None:
             effort = m.k_T * np.array(st.currents)
-        else:
-            effort = m.k_T * (volts - m.k_T * omega) / m.R       # Eq. 10
+        else:       # Eq. 10 at the voltage applied at the motor angle
+            applied = volts + sin_term * np.sin(theta) + cos_term * np.cos(theta)
+            effort = m.k_T * (applied - m.k_T * omega) / m.R
         joints = self._joints
         # the board's sampling time (host monotonic clock) on the node's clock
         now_ns = self.get_clock().now().nanoseconds
@@ -441,7 +506,10 @@ class HardwareBridgeNode(Node):
         b = self._backend
         state = b.state
         with self._lock:
-            command = self._command if self._command_t is not None else np.zeros(3)
+            if self._command_t is not None:
+                command, (sin_term, cos_term) = self._command, self._terms
+            else:
+                command, sin_term, cos_term = np.zeros(3), np.zeros(3), np.zeros(3)
             rejected, last_rejection = self._rejected, self._last_rejection
             timeouts = self._command_timeouts
         active = state is BackendState.ACTIVE
@@ -464,6 +532,11 @@ class HardwareBridgeNode(Node):
             'commanded voltages [V]': ', '.join(f'{v:.4f}' for v in
                                                 (command if active else np.zeros(3))),
             'applied voltages [V]': ', '.join(f'{v:.4f}' for v in applied),
+            'commanded sin_term [V]': ', '.join(f'{v:.4f}' for v in
+                                                (sin_term if active else np.zeros(3))),
+            'commanded cos_term [V]': ', '.join(f'{v:.4f}' for v in
+                                                (cos_term if active else np.zeros(3))),
+            'angle terms': self._angle_terms_status()[1] if active else 'none (not connected)',
             'board watchdog tripped': 'yes' if self._watchdog_tripped and active else 'no',
             'connections': str(b.configurations),
             'link errors': str(b.errors),
