@@ -11,7 +11,14 @@ much, in phase with theta, and the net step -- a small difference of large
 forward and reverse excursions -- comes out 2-8 % below the constant-speed
 x_total at the same mean speed (Table 2 platform, Table 1 motor).  A loop
 that only sees revolution-averaged speeds (the driver, at 500 Hz against a
-~170 Hz ripple) cannot flatten it.
+~170 Hz ripple) cannot flatten it.  The angle-locked voltage term
+sin_term = (R/k_T) m g r
+(:func:`~vibrobot_ros.physics.motor.gravity_compensation_voltage`), which the
+driver sends by default and the motor board applies, cancels the gravity
+torque: the ratio is then 1 to ~1e-4 where the voltage limit leaves room for
+the whole term (at 10,218 rpm, 1.413 V of 1.5 V leave 68 % of it: 0.976).
+``gravity_compensation`` below is the driver's gain on that term (0 =
+without it).
 
 :class:`DcStepModel` measures that ratio with the physics core (the
 simulator's own model), once per primitive at a few speeds across the
@@ -25,15 +32,31 @@ import numpy as np
 
 from .critical_speeds import as_platform, omega_c, omega_hop, omega_tip
 from .cycle import solve_cycle
-from ..physics.motor import voltage_for_speed
+from ..physics.motor import gravity_compensation_voltage, voltage_for_speed
 from ..physics.simulation import PlatformSimulator
 
-__all__ = ['DcStepModel', 'dc_step_ratio', 'stop_tail']
+__all__ = ['DRIVER_VOLTAGE_LIMIT', 'DcStepModel', 'dc_step_ratio', 'stop_tail']
 
 _TWO_PI = 2.0 * math.pi
+#: The driver's default voltage limit [V]: the 1.5 V single-cell battery (Sec. 10).
+DRIVER_VOLTAGE_LIMIT = 1.5
 
 
-def dc_step_ratio(params, signs, omega, kind, settle_revolutions=60, revolutions=240):
+def _drive(sim, params, signs, omega, gravity_compensation, voltage_limit):
+    """
+    Set the steady voltages of ``signs * omega`` (Eq. 11) with the driver's angle terms.
+
+    As the driver: the sin term gets what the voltage leaves of the limit.
+    """
+    volts = np.array([voltage_for_speed(params.motor, s * omega) for s in signs])
+    gain = gravity_compensation * gravity_compensation_voltage(params)
+    room = np.maximum(voltage_limit - np.abs(volts), 0.0)
+    sim.set_voltages(volts, np.where(signs != 0.0, np.minimum(gain, room), 0.0))
+    return volts
+
+
+def dc_step_ratio(params, signs, omega, kind, settle_revolutions=60, revolutions=240,
+                  gravity_compensation=0.0, voltage_limit=DRIVER_VOLTAGE_LIMIT):
     """
     Ratio of the mean step with DC motors at constant voltage to the constant-speed step.
 
@@ -45,11 +68,13 @@ def dc_step_ratio(params, signs, omega, kind, settle_revolutions=60, revolutions
     (about 7 revolutions, Eq. 11), but the step then wanders by +-10 % from one
     20-revolution window to the next (the ripple and the stick-slip cycle beat),
     so the mean needs a long window: 240 revolutions average it to ~0.3 %.
+    ``gravity_compensation``: gain on the angle-locked term of the driving
+    motors (see the module docstring; 1 = the driver's default), limited to
+    what the voltage leaves of ``voltage_limit`` [V] (the driver's).
     """
     signs = np.asarray(signs, dtype=float)
-    volts = [voltage_for_speed(params.motor, s * omega) for s in signs]
     sim = PlatformSimulator(params)
-    sim.set_voltages(volts)
+    _drive(sim, params, signs, omega, gravity_compensation, voltage_limit)
     ref = int(np.flatnonzero(signs)[0])
     sim.set_reference_motor(ref)
     period = _TWO_PI / omega
@@ -74,12 +99,17 @@ class DcStepModel:
     The ratio is measured by :func:`dc_step_ratio` at ``samples`` speeds from
     just above omega_c to ``(1 - margin)`` omega_tip / omega_hop, on first use
     of each primitive (``signs``), and interpolated linearly in between (held
-    constant outside).
+    constant outside).  ``gravity_compensation``, ``voltage_limit``: the
+    driver's settings (its defaults; gravity_compensation 0 for a driver or
+    board without the angle-locked term).
     """
 
-    def __init__(self, params, margin=0.03, samples=6):
+    def __init__(self, params, margin=0.03, samples=6, gravity_compensation=1.0,
+                 voltage_limit=DRIVER_VOLTAGE_LIMIT):
         self._params = params
         self._margin = float(margin)
+        self._gravity_compensation = float(gravity_compensation)
+        self._voltage_limit = float(voltage_limit)
         self._samples = int(samples)
         self._tables = {}
 
@@ -92,7 +122,10 @@ class DcStepModel:
             high = (1.0 - self._margin) * top
             # Close to omega_c the step vanishes and the ratio is ill-conditioned.
             speeds = np.linspace(low + 0.25 * (high - low), high, self._samples)
-            rows = sorted(dc_step_ratio(self._params, signs, w, kind)[::-1] for w in speeds)
+            rows = sorted(dc_step_ratio(self._params, signs, w, kind,
+                                        gravity_compensation=self._gravity_compensation,
+                                        voltage_limit=self._voltage_limit)[::-1]
+                          for w in speeds)
             self._tables[key] = (np.array([r[0] for r in rows]),
                                  np.array([r[1] for r in rows]))
         return self._tables[key]
@@ -108,7 +141,8 @@ class DcStepModel:
         return 0.0 if ideal == 0.0 else ideal * self.ratio(signs, kind, omega)
 
 
-def stop_tail(params, signs, kind, omega, ramp_rate, latency, settle_revolutions=60):
+def stop_tail(params, signs, kind, omega, ramp_rate, latency, settle_revolutions=60,
+              gravity_compensation=0.0, voltage_limit=DRIVER_VOLTAGE_LIMIT):
     """
     Motion [m or rad] after a stop command, with DC motors at steady speed ``omega``.
 
@@ -116,12 +150,13 @@ def stop_tail(params, signs, kind, omega, ramp_rate, latency, settle_revolutions
     stop takes effect after ``latency`` [s] and ramps every voltage to 0 at
     ``ramp_rate`` [V/s] (the driver's ramp limit), until every motor stopped.
     Returns the distance (translation) or |rotation| covered from the stop
-    command on: what an open-loop executor must end early by.
+    command on: what an open-loop executor must end early by.  The driver's
+    angle terms (``gravity_compensation``) ramp down with the voltages.
     """
     signs = np.asarray(signs, dtype=float)
-    volts = np.array([voltage_for_speed(params.motor, s * omega) for s in signs])
     sim = PlatformSimulator(params)
-    sim.set_voltages(volts)
+    volts = _drive(sim, params, signs, omega, gravity_compensation, voltage_limit)
+    terms = sim.angle_terms[0]
     sim.set_reference_motor(int(np.flatnonzero(signs)[0]))
     sim.advance(settle_revolutions * _TWO_PI / omega)
     pose0 = sim.pose
@@ -130,7 +165,8 @@ def stop_tail(params, signs, kind, omega, ramp_rate, latency, settle_revolutions
     dt = 5e-4
     for _ in range(4000):   # at most 2 s
         volts = np.sign(volts) * np.maximum(np.abs(volts) - ramp_rate * dt, 0.0)
-        sim.set_voltages(volts)
+        terms = np.maximum(terms - ramp_rate * dt, 0.0)
+        sim.set_voltages(volts, terms)
         sim.advance(dt)
         if not np.any(volts) and np.all(np.abs(sim.motor_speeds) < 1.0):
             break

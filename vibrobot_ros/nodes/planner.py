@@ -95,7 +95,8 @@ RUNAWAY_FACTOR, RUNAWAY_MARGIN = 3, 100
 MAX_LATENCY_S = 0.2
 
 _SETTING_NAMES = ('speed_margin', 'control_rate_hz', 'goal_tolerance', 'direction_tolerance',
-                  'motor_model', 'command_latency_s', 'driver_ramp_rate_v_per_s')
+                  'motor_model', 'command_latency_s', 'driver_ramp_rate_v_per_s',
+                  'driver_gravity_compensation', 'driver_voltage_limit')
 MOTOR_MODELS = ('dc', 'ideal')
 
 
@@ -158,7 +159,7 @@ class PlannerNode(Node):
         self._settings = self._read_settings()
         stop_speed = STOP_FRACTION * min(omega_sl(self._params.platform, 'translation'),
                                          omega_sl(self._params.platform, 'rotation'))
-        self._dc_model = DcStepModel(self._params, self._settings['speed_margin'])
+        self._dc_model = self._new_dc_model(self._params, self._settings)
         self._spin_down_steps = {}    # primitive name -> motion of the spin-down [steps]
         self._latency = self._settings['command_latency_s']   # learned from the stops [s]
         self._executor = StepExecutor(self._step_of, stop_speed, tail_of=self._tail_of,
@@ -222,10 +223,18 @@ class PlannerNode(Node):
         self.declare_parameter('driver_ramp_rate_v_per_s', 20.0, double_descriptor(
             "the driver's ramp_rate_v_per_s [V/s] (spin-down of the first stop estimate)",
             0.01, 10000.0))
+        self.declare_parameter('driver_gravity_compensation', 1.0, double_descriptor(
+            "the driver's gravity_compensation [-] (its angle-locked voltage term; 0 = off)",
+            0.0, 2.0))
+        self.declare_parameter('driver_voltage_limit', 1.5, double_descriptor(
+            "the driver's voltage_limit [V] (what it leaves for the angle-locked term)",
+            0.0, 3.0))
         self.declare_parameter('motor_model', 'dc', ParameterDescriptor(
             description='forward model that counts the steps of each revolution: dc (DC '
-                        'motors at constant voltage, Eq. 11: the in-revolution speed ripple '
-                        'lowers the step 2-8 %, measured with the physics core) or ideal '
+                        'motors driven by voltage, Eq. 11, measured with the physics core: '
+                        "with the driver's gravity compensation the step is x_total to "
+                        '~1e-4; without it the in-revolution speed ripple lowers it 2-8 %) '
+                        'or ideal '
                         '(constant speeds, as the simulator with motor_input:=omega and the '
                         "paper's Sec. 8)", additional_constraints='dc or ideal'))
 
@@ -253,8 +262,9 @@ class PlannerNode(Node):
         if self._job is not None and (params is not self._params or changes):
             return SetParametersResult(
                 successful=False, reason='parameters cannot change while a path runs')
-        if params is not self._params or 'speed_margin' in changes:
-            self._dc_model = DcStepModel(params, settings['speed_margin'])
+        if params is not self._params or {'speed_margin', 'driver_gravity_compensation',
+                                          'driver_voltage_limit'} & set(changes):
+            self._dc_model = self._new_dc_model(params, settings)
         if params is not self._params or changes:
             self._spin_down_steps = {}
         if 'command_latency_s' in changes:
@@ -264,6 +274,12 @@ class PlannerNode(Node):
         return SetParametersResult(successful=True)
 
     # -- model -----------------------------------------------------------------------------
+    @staticmethod
+    def _new_dc_model(params, settings):
+        return DcStepModel(params, settings['speed_margin'],
+                           gravity_compensation=settings['driver_gravity_compensation'],
+                           voltage_limit=settings['driver_voltage_limit'])
+
     def _step_of(self, primitive, omega):
         """Step per revolution at mean speed omega: the executor's forward model."""
         if self._settings['motor_model'] == 'dc':
@@ -284,7 +300,10 @@ class PlannerNode(Node):
         if key not in self._spin_down_steps:
             if self._settings['motor_model'] == 'dc':
                 tail = stop_tail(self._params, block.primitive.signs, block.primitive.kind,
-                                 block.omega, self._settings['driver_ramp_rate_v_per_s'], 0.0)
+                                 block.omega, self._settings['driver_ramp_rate_v_per_s'], 0.0,
+                                 gravity_compensation=self._settings[
+                                     'driver_gravity_compensation'],
+                                 voltage_limit=self._settings['driver_voltage_limit'])
                 self._spin_down_steps[key] = tail / max(
                     self._step_of(block.primitive, block.omega), 1e-300)
             else:   # ideal speed sources stop at once
