@@ -190,8 +190,8 @@ def test_invalid_blocks_are_refused():
 
 def test_a_block_that_ends_in_a_stop_ends_early_by_the_expected_tail():
     tails = []
-    ex = StepExecutor(_step_of, STOP, tail_of=lambda b: 3 * b.step,
-                      on_tail=lambda b, length: tails.append(length))
+    ex = StepExecutor(_step_of, STOP, tail_of=lambda b, w: 3 * b.step,
+                      on_tail=lambda b, length, w: tails.append(length))
     ex.start([_Block((-W, 0.0, W), 50, STEP)])
     _, at_stop = _run(ex, _Motors())        # tau = 0: the motors stop at once
     assert at_stop in (46, 47)              # 50 - 0.5 - 3 steps
@@ -212,7 +212,32 @@ def test_no_early_end_between_blocks_of_the_same_pattern():
     w2 = 10100 * RPM
     blocks = [_Block((-W, 0.0, W), 10, STEP, 0),
               _Block((-w2, 0.0, w2), 10, solve_cycle(PLATFORM, w2).total, 1)]
-    ex = StepExecutor(_step_of, STOP, tail_of=lambda b: asked.append(b) or 2 * b.step)
+    ex = StepExecutor(_step_of, STOP, tail_of=lambda b, w: asked.append(b) or 2 * b.step)
     ex.start(blocks)
     _run(ex, _Motors())
     assert asked and all(b is blocks[1] for b in asked)   # only the last one stops
+
+
+class _FastMotors(_Motors):
+    """Motors that run 2 % faster than commanded (a speed loop not yet settled)."""
+
+    def step(self, command):
+        return super().step(1.02 * np.asarray(command, dtype=float))
+
+
+def test_the_tail_is_asked_at_the_measured_speed():
+    # A short block can stop before the driver's speed loop settled: the expected tail
+    # and the learned one are in the steps of the speed the motors actually run at.
+    asked, tails = [], []
+    ex = StepExecutor(_step_of, STOP,
+                      tail_of=lambda b, w: asked.append(w) or 2 * _step_of(b.primitive, w),
+                      on_tail=lambda b, length, w: tails.append(w))
+    ex.start([_Block((-W, 0.0, W), 30, STEP)])
+    _run(ex, _FastMotors())
+    assert asked[0] == pytest.approx(W)            # before a revolution: the planned speed
+    assert asked[-1] == pytest.approx(1.02 * W, rel=1e-3)
+    assert tails == [pytest.approx(1.02 * W, rel=1e-3)]
+    # the block counts the larger steps of the faster speed: fewer revolutions
+    big = _step_of(_Primitive('translation'), 1.02 * W)
+    assert big > 1.1 * STEP
+    assert ex.status().cycles_done <= math.ceil(30 * STEP / big) + 1

@@ -5,12 +5,15 @@ The simulator takes voltages (its default), the driver tracks the planner's
 OMEGA commands, and the planner runs paths open loop (Sec. 8), timing the
 steps by the motors' revolutions from /joint_states.  A test-side node sends
 /follow_path goals and /cmd_step requests and reads /odom, all over DDS on
-localhost on this module's ROS_DOMAIN_ID.  Checks (issue 4): 100 um along +x
+localhost on this module's ROS_DOMAIN_ID; after each /follow_path segment the
+planner corrects the pose from /odom (its default pose_corrections).  Checks
+(issue 4): 100 um along +x
 in 1 um steps ends within 5 % of the target; a 2 mrad rotation within 5 %;
 cancel stops the motors within one control period and the platform with
 them; a /cmd_step of 50 cycles moves by 50 steps +-5 %; a step in no
 primitive direction, an unplannable goal, and a preempted goal are refused
-or aborted with the reason while every node keeps running.
+or aborted with the reason while every node keeps running; the pose
+corrections make up for a step model that is 5-8 % off.
 """
 
 import math
@@ -23,8 +26,10 @@ import time
 import numpy as np
 import pytest
 from rclpy.action import ActionClient
+from rclpy.parameter import Parameter
 
 from action_msgs.msg import GoalStatus  # noqa: I100 -- ROS messages after rclpy
+from rcl_interfaces.srv import SetParameters
 from sensor_msgs.msg import JointState
 from system_client import stamp_s, stop_process, SystemClient
 from vibrobot_interfaces.action import FollowPath
@@ -103,6 +108,21 @@ class Client(SystemClient):
         assert handle.accepted
         return handle
 
+    def set_parameters(self, node, **values):
+        """Set parameters of another node through its set_parameters service; assert success."""
+        client = self.node.create_client(SetParameters, f'/{node}/set_parameters')
+        try:
+            assert client.wait_for_service(timeout_sec=10.0)
+            request = SetParameters.Request(
+                parameters=[Parameter(name, value=v).to_parameter_msg()
+                            for name, v in values.items()])
+            future = client.call_async(request)
+            assert self.spin_until(future.done, 10.0)
+            results = future.result().results
+            assert all(r.successful for r in results), [r.reason for r in results]
+        finally:
+            self.node.destroy_client(client)
+
     def result(self, handle, timeout=90.0):
         """Wait for the result of a goal; return (status, result)."""
         future = handle.get_result_async()
@@ -169,7 +189,10 @@ def test_follow_path_100um_in_1um_steps_ends_within_5_percent(graph):
     # re-planned, and said so, with the largest feasible step.
     top = locomotion_range(PARAMS.platform, 'translation', PLANNER_SPEED_MARGIN).step_max
     assert top < 1e-6 and 're-planned with the largest feasible step' in result.message
-    assert feedback and feedback[-1].cycles_total == math.ceil(100e-6 / top)
+    planned = math.ceil(100e-6 / top)
+    assert feedback and feedback[-1].cycles_total >= planned
+    if 'pose correction' not in result.message:
+        assert feedback[-1].cycles_total == planned
     assert feedback[-1].cycles_done >= feedback[-1].cycles_total   # transients add some
     assert _alive(procs)
 
@@ -222,7 +245,7 @@ def test_cancel_stops_the_motors_within_one_control_period(graph):
                               feedback=lambda m: feedback.append(m.feedback))
     assert client.spin_until(lambda: feedback and feedback[-1].cycles_done >= 40, 30.0)
     x_moving = client.pose()[0]
-    assert x_moving > 10e-6
+    assert x_moving > 5e-6      # moving (the first ~25 revolutions are the spin-up)
     cancel = handle.cancel_goal_async()
     t_cancel = time.monotonic()
     assert client.spin_until(cancel.done, 5.0)
@@ -302,6 +325,34 @@ def test_a_new_goal_preempts_the_running_one(graph):
     assert result.message.startswith('done'), result.message
     client.motors_at_rest()
     assert 5e-6 < client.pose()[0] - x0 < 20e-6
+    assert _alive(procs)
+
+
+def test_pose_corrections_make_up_for_a_wrong_step_model(graph):
+    # The planner counts constant-speed steps (motor_model ideal) while the driver runs
+    # without its gravity compensation: each revolution's real step is 5-8 % short of
+    # the count (analysis.motor_ripple), so the open-loop pass ends ~7 um short of
+    # 100 um, beyond half the 5 % tolerance.  The corrections from /odom make it up.
+    procs, client, logs = graph
+    client.set_parameters('driver', gravity_compensation=0.0)
+    client.set_parameters('planner', motor_model='ideal')
+    try:
+        client.reset()
+        start = client.pose()
+        handle = client.send_goal([PathSegment(kind=PathSegment.TRANSLATE, distance=100e-6,
+                                               direction=0.0, step_size=0.7e-6)])
+        status, result = client.result(handle)
+        client.motors_at_rest()
+        end = client.pose()
+        assert status == GoalStatus.STATUS_SUCCEEDED, result.message
+        assert 'pose correction pass' in result.message, result.message
+        assert end[0] - start[0] == pytest.approx(100e-6, rel=0.05), result.message
+        assert abs(end[1] - start[1]) < 3e-6
+        log = (logs / 'vibrobot-planner.log').read_text()
+        assert 'off after its open-loop pass' in log
+    finally:
+        client.set_parameters('planner', motor_model='dc')
+        client.set_parameters('driver', gravity_compensation=1.0)
     assert _alive(procs)
 
 

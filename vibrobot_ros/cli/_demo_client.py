@@ -8,6 +8,7 @@ import rclpy
 from rclpy.action import ActionClient
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
+from rclpy.serialization import deserialize_message
 from vibrobot_interfaces.action import FollowPath
 from vibrobot_interfaces.msg import PathSegment
 
@@ -35,10 +36,11 @@ class DemoClient:
         self._executor = SingleThreadedExecutor(context=self._context)
         self._executor.add_node(self._node)
         self._client = ActionClient(self._node, FollowPath, '/follow_path')
+        # ~1 kHz: kept serialized, decoded when read (decoding each loads the machine)
         self._odom_sub = self._node.create_subscription(Odometry, '/odom', self._on_odom,
-                                                        DEFAULT_QOS)
-        self._pose = None            # newest (x, y, psi)
-        self._stamp = None           # its sim time [s]
+                                                        DEFAULT_QOS, raw=True)
+        self._odom_raw = None
+        self._latest = (None, None)  # newest decoded (x, y, psi), its sim time [s]
         self._first = None           # (sim time, wall time) at goal start
         self._feedback = None
         self._boundaries = {}        # segment index -> pose when it started
@@ -47,10 +49,27 @@ class DemoClient:
         self._status = None
 
     # -- plumbing ----------------------------------------------------------------------------
-    def _on_odom(self, msg):
-        p = msg.pose.pose
-        self._pose = (p.position.x, p.position.y, yaw_of(p.orientation))
-        self._stamp = msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
+    def _on_odom(self, data):
+        self._odom_raw = data
+
+    def _decoded(self):
+        data, self._odom_raw = self._odom_raw, None
+        if data is not None:
+            msg = deserialize_message(data, Odometry)
+            p = msg.pose.pose
+            self._latest = ((p.position.x, p.position.y, yaw_of(p.orientation)),
+                            msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec)
+        return self._latest
+
+    @property
+    def _pose(self):
+        """Newest pose (x, y, psi) from /odom, or None."""
+        return self._decoded()[0]
+
+    @property
+    def _stamp(self):
+        """Sim time [s] of that pose, or None."""
+        return self._decoded()[1]
 
     def spin(self, timeout):
         """Process callbacks for up to ``timeout`` seconds."""

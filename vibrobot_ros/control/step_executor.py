@@ -72,11 +72,15 @@ class StepExecutor:
     mean speed ``|omega|`` [rad/s] -- the constant-speed cycle, or a model
     of the real motors (:class:`~vibrobot_ros.analysis.motor_ripple.DcStepModel`).
     ``stop_speed``: every |omega| below it counts as stopped [rad/s].
-    ``tail_of(block)``: the motion [m or rad] expected after the zero command
-    that ends a block (command latency and spin-down); a block that ends in a
-    stop ends that much early.  ``on_tail(block, length)``: called with the
-    motion counted from that command until the motors stopped, so the owner
-    can learn the tail.
+    ``tail_of(block, omega)``: the motion [m or rad] expected after the zero
+    command that ends a block (command latency and spin-down) when the motors
+    run at ``omega`` [rad/s, > 0], the mean speed of the last revolution (the
+    block's own speed before one completed): a block that ends in a stop ends
+    that much early.  A short block can end before the speed loop settled,
+    and the step, steep in the speed, then differs from the planned one.
+    ``on_tail(block, length, omega)``: called with the motion counted from
+    that command until the motors stopped and the speed at the command, so
+    the owner can learn the tail.
     """
 
     def __init__(self, step_of, stop_speed, tail_of=None, on_tail=None):
@@ -88,6 +92,8 @@ class StepExecutor:
         self._on_tail = on_tail
         self._counting = None      # block whose revolutions are counted (also while it stops)
         self._stop_mark = 0.0      # length counted when its zero command went out
+        self._stop_speed_w = None  # speed [rad/s] when it went out
+        self._w_rev = None         # mean speed of the block's last revolution [rad/s]
         self._blocks = ()
         self._phase = IDLE
         self._index = -1
@@ -131,6 +137,7 @@ class StepExecutor:
         if self._phase in (RUN, SETTLE):
             if self._phase == RUN:
                 self._stop_mark = self._length_done
+                self._stop_speed_w = self._speed(self._blocks[self._index])
             self._cancelled = True
             self._phase = STOPPING
 
@@ -218,6 +225,7 @@ class StepExecutor:
             t_end = t0 + frac * (t1 - t0)
             duration = t_end - self._rev_start_time
             w_rev = _TWO_PI / duration if duration > 0.0 else abs(omega1[ref])
+            self._w_rev = w_rev
             self._length_done += self._step(block, w_rev)
             self._cycles_done += 1
             self._rev_start_angle = end_angle
@@ -236,7 +244,8 @@ class StepExecutor:
     def _advance_phase(self):
         if self._phase == RUN:
             block = self._blocks[self._index]
-            early = self._tail_of(block) if (self._tail_of and self._stops_after()) else 0.0
+            early = (self._tail_of(block, self._speed(block))
+                     if (self._tail_of and self._stops_after()) else 0.0)
             if self._length_done >= block.cycles * block.step - 0.5 * block.step - early:
                 self._next_block()
         elif self._phase in (SETTLE, STOPPING):
@@ -257,7 +266,9 @@ class StepExecutor:
 
     def _report_tail(self):
         if self._counting is not None and self._on_tail is not None:
-            self._on_tail(self._counting, self._length_done - self._stop_mark)
+            w = self._stop_speed_w if self._stop_speed_w is not None else self._speed(
+                self._counting)
+            self._on_tail(self._counting, self._length_done - self._stop_mark, w)
         self._counting = None
 
     def _next_block(self):
@@ -265,6 +276,7 @@ class StepExecutor:
             # Zero command now; keep counting this block's revolutions until the motors
             # stopped (its tail), then start the next block from rest.
             self._stop_mark = self._length_done
+            self._stop_speed_w = self._speed(self._blocks[self._index])
             if self._index + 1 >= len(self._blocks):
                 self._phase = STOPPING
             else:
@@ -282,8 +294,16 @@ class StepExecutor:
         if self._last is not None:
             self._rev_start_time = self._last[0]
 
+    def _speed(self, block):
+        """Mean speed of the last completed revolution of this block, else its planned one."""
+        if self._w_rev is not None:
+            return self._w_rev
+        return float(np.max(np.abs(np.asarray(block.motor_omegas, dtype=float))))
+
     def _reset_block_counters(self):
         self._stop_mark = 0.0
+        self._stop_speed_w = None
+        self._w_rev = None
         self._angle = 0.0
         self._rev_start_angle = 0.0
         self._rev_start_time = None

@@ -28,8 +28,17 @@ Interfaces (reliable, keep last 10, volatile, unless said otherwise):
   whose direction matches is used, otherwise the request is refused with a
   warning giving the reason.  ``cycles`` = 0 stops.
 - subscribes ``/joint_states`` (sensor-data QoS) for the motor angles and
-  speeds that time the steps, and ``/odom`` for feedback and results (never
-  to close the loop: execution is open loop, as in Sec. 8).
+  speeds that time the steps, and ``/odom`` for feedback, results and the
+  pose corrections: stepping is open loop, as in Sec. 8, but with
+  ``pose_corrections`` > 0 (default 3) a /follow_path goal runs one segment
+  at a time, and after each the planner measures the pose and, while the
+  segment's error exceeds half the goal tolerance and CORRECTION_MIN_STEPS
+  steps (from the pose where the segment started), steps the
+  remainder (back or forth, in CORRECTION_CYCLES cycles of 0.5 to 1 times
+  the segment's step size; at most ``pose_corrections`` passes;
+  :func:`vibrobot_ros.planning.correction_segment`).  Without a
+  fresh /odom (a platform with no pose sensor) it stays open loop and says
+  so in the result.  /cmd_step requests are never corrected.
 - publishes ``/motor_command`` (vibrobot_interfaces/MotorCommand, mode
   OMEGA) for the driver at ``control_rate_hz`` while a job runs, zero speeds
   until the motors stopped after it, then nothing (so the driver's watchdog
@@ -42,15 +51,18 @@ omega_tip / omega_hop, as the driver's), ``control_rate_hz``,
 (how close a /cmd_step direction must be to a primitive).
 """
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 import math
+import time
 
 from nav_msgs.msg import Odometry
 import numpy as np
-from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
+from rcl_interfaces.msg import IntegerRange, ParameterDescriptor, ParameterType, \
+    SetParametersResult
 from rclpy.action import ActionServer, CancelResponse, GoalResponse
 from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.serialization import deserialize_message
 from rclpy.task import Future
 from sensor_msgs.msg import JointState
 from vibrobot_interfaces.action import FollowPath
@@ -62,7 +74,7 @@ from ..analysis.critical_speeds import omega_sl, RPM
 from ..analysis.cycle import solve_cycle
 from ..analysis.motor_ripple import DcStepModel, stop_tail
 from ..control.step_executor import StepExecutor
-from ..planning import plan_path, plan_step_command, Segment
+from ..planning import correction_segment, plan_path, plan_step_command, pose_error, Segment
 
 __all__ = ['PlannerNode', 'main']
 
@@ -96,8 +108,25 @@ MAX_LATENCY_S = 0.2
 
 _SETTING_NAMES = ('speed_margin', 'control_rate_hz', 'goal_tolerance', 'direction_tolerance',
                   'motor_model', 'command_latency_s', 'driver_ramp_rate_v_per_s',
-                  'driver_gravity_compensation', 'driver_voltage_limit')
+                  'driver_gravity_compensation', 'driver_voltage_limit', 'pose_corrections')
 MOTOR_MODELS = ('dc', 'ideal')
+
+#: /odom older than this [s, wall clock] is not used for a pose correction.
+ODOM_FRESH_S = 0.5
+#: A segment is corrected while its error exceeds this fraction of goal_tolerance x its size.
+CORRECTION_FRACTION = 0.5
+#: A correction pass takes at least this many cycles (smaller steps for a small error): a
+#: block ends within about a step of its target in the core, within a few steps over DDS
+#: on a loaded machine (stop latency), so the error left scales with the step size.
+CORRECTION_CYCLES = 10
+#: Errors within this many of the segment's steps are left: an open-loop stop lands
+#: within a few steps (more when a loaded machine delays the zero command), so a
+#: correction of a few steps is as likely to overshoot as to help.
+CORRECTION_MIN_STEPS = 4
+#: ... but steps of at least this fraction of the segment's: smaller steps need speeds
+#: close to omega_c, where the short block ends before the driver's speed loop settled
+#: and the step, steep in the speed, is far from the planned one.
+MIN_CORRECTION_STEP = 0.5
 
 
 @dataclass
@@ -113,6 +142,13 @@ class _Job:
     notes: tuple = ()
     scale: tuple = (0.0, 0.0)  # total translation [m] and rotation [rad] requested
     failed: bool = False       # stopped because the platform tipped
+    segment_target: tuple = None  # world pose the running segment asks for (corrections)
+    segment: int = -1          # segment running, when they run one at a time
+    corrections: int = 0       # correction passes of that segment so far
+    last_error: float = math.inf  # its error before the last correction pass [m or rad]
+    corrected: int = 0         # correction passes of the whole job
+    cycles_before: int = 0     # cycles of the executor runs that finished
+    total_cycles: int = 0      # cycles planned, corrections included
 
 
 def yaw_of(q):
@@ -165,7 +201,9 @@ class PlannerNode(Node):
         self._executor = StepExecutor(self._step_of, stop_speed, tail_of=self._tail_of,
                                       on_tail=self._learn_tail)
         self._job = None
-        self._odom = None             # (x, y, psi)
+        self._odom_raw = None         # newest /odom, serialized (decoded when needed)
+        self._odom_pose = None        # (x, y, psi) of the newest valid one decoded
+        self._odom_t = -math.inf      # monotonic time the newest arrived
         self._publishing = False      # a job (or its final stop) is commanding speeds
         self._refused = 0
         self._tipped = False          # /leg_forces says STATE_TIPPED (simulator only)
@@ -178,8 +216,10 @@ class PlannerNode(Node):
         # simulator's) the samples dropped instead cost nothing.
         self._joint_sub = self.create_subscription(
             JointState, TOPIC_JOINTS, self.joint_states_callback, JOINT_QOS)
+        # /odom arrives at ~1 kHz; decoding each (~60 us here) would load a machine
+        # the simulator already keeps busy, so it is kept serialized until needed.
         self._odom_sub = self.create_subscription(
-            Odometry, TOPIC_ODOM, self.odom_callback, DEFAULT_QOS)
+            Odometry, TOPIC_ODOM, self.odom_callback, DEFAULT_QOS, raw=True)
         self._step_sub = self.create_subscription(
             StepCommand, TOPIC_STEP, self.step_command_callback, DEFAULT_QOS)
         self._legs_sub = self.create_subscription(
@@ -229,6 +269,14 @@ class PlannerNode(Node):
         self.declare_parameter('driver_voltage_limit', 1.5, double_descriptor(
             "the driver's voltage_limit [V] (what it leaves for the angle-locked term)",
             0.0, 3.0))
+        self.declare_parameter('pose_corrections', 3, ParameterDescriptor(
+            description='correction passes per /follow_path segment from the measured pose '
+                        '(/odom): after a segment the planner steps the remaining error '
+                        '(back or forth) while it exceeds half the goal tolerance and '
+                        f'{CORRECTION_MIN_STEPS} steps; 0 = open loop as in Sec. 8 (also '
+                        'when no fresh /odom arrives)',
+            type=ParameterType.PARAMETER_INTEGER,
+            integer_range=[IntegerRange(from_value=0, to_value=10, step=1)]))
         self.declare_parameter('motor_model', 'dc', ParameterDescriptor(
             description='forward model that counts the steps of each revolution: dc (DC '
                         'motors driven by voltage, Eq. 11, measured with the physics core: '
@@ -286,17 +334,21 @@ class PlannerNode(Node):
             return self._dc_model.step(primitive.signs, primitive.kind, omega)
         return abs(solve_cycle(self._params.platform, omega, primitive.kind).total)
 
-    def _tail_of(self, block):
+    def _tail_of(self, block, omega=None):
         """
         Motion expected after the zero command that ends ``block`` [m or rad].
 
-        Two parts: the spin-down after the driver acts (the physics core, with the
-        driver's ramp; :func:`~vibrobot_ros.analysis.motor_ripple.stop_tail`), and
-        the command latency (DDS, the driver's period), during which the motors keep
-        their speed: latency * omega / (2 pi) more steps.  The latency is learned
-        from every stop and shared by all primitives.
+        ``omega``: the motors' speed when the command goes out (default: the
+        block's).  Two parts, in steps of the model at that speed: the
+        spin-down after the driver acts (the physics core, with the driver's
+        ramp; :func:`~vibrobot_ros.analysis.motor_ripple.stop_tail`, at the
+        block's speed), and the command latency (DDS, the driver's period),
+        during which the motors keep their speed: latency * omega / (2 pi) more
+        steps.  The latency is learned from every stop and shared by all
+        primitives.  A short block may stop before the speed loop settled, off
+        its planned speed, where the step (steep in the speed) differs.
         """
-        key = block.primitive.name
+        key = (block.primitive.name, round(block.omega, -1))
         if key not in self._spin_down_steps:
             if self._settings['motor_model'] == 'dc':
                 tail = stop_tail(self._params, block.primitive.signs, block.primitive.kind,
@@ -308,27 +360,52 @@ class PlannerNode(Node):
                     self._step_of(block.primitive, block.omega), 1e-300)
             else:   # ideal speed sources stop at once
                 self._spin_down_steps[key] = 0.0
-        revs = self._latency * block.omega / (2.0 * math.pi)
-        return (self._spin_down_steps[key] + revs) * block.step
+        w = block.omega if omega is None else abs(float(omega))
+        revs = self._latency * w / (2.0 * math.pi)
+        return (self._spin_down_steps[key] + revs) * self._step_at(block, w)
 
-    def _learn_tail(self, block, length):
-        """Update the latency estimate from the motion measured after a stop."""
-        if block.step <= 0.0 or not math.isfinite(length) or block.omega <= 0.0:
+    def _step_at(self, block, omega):
+        """Model step at speed ``omega`` (the block's step outside the model's range)."""
+        try:
+            step = self._step_of(block.primitive, omega)
+        except ValueError:
+            return block.step
+        return step if math.isfinite(step) else block.step
+
+    def _learn_tail(self, block, length, omega=None):
+        """Update the latency estimate from the motion measured after a stop at speed omega."""
+        w = block.omega if omega is None else abs(float(omega))
+        step = self._step_at(block, w)
+        if step <= 0.0 or not math.isfinite(length) or w <= 0.0:
             return
         self._tail_of(block)
-        measured = length / block.step - self._spin_down_steps[block.primitive.name]
-        latency = min(max(measured * 2.0 * math.pi / block.omega, 0.0), MAX_LATENCY_S)
+        spin = self._spin_down_steps[(block.primitive.name, round(block.omega, -1))]
+        measured = length / step - spin
+        latency = min(max(measured * 2.0 * math.pi / w, 0.0), MAX_LATENCY_S)
         self._latency = 0.5 * self._latency + 0.5 * latency
-        self.get_logger().debug(f'stop after {block.primitive.name}: {length / block.step:.2f} '
-                                f'steps; command latency now {self._latency * 1e3:.1f} ms')
+        self.get_logger().debug(f'stop after {block.primitive.name} at {w / RPM:.0f} rpm: '
+                                f'{length / step:.2f} steps; command latency now '
+                                f'{self._latency * 1e3:.1f} ms')
 
     # -- inputs ------------------------------------------------------------------------------
-    def odom_callback(self, msg):
-        """Keep the newest pose (x, y, psi), for feedback and results."""
-        p = msg.pose.pose
-        values = (p.position.x, p.position.y, yaw_of(p.orientation))
-        if all(math.isfinite(v) for v in values):
-            self._odom = values
+    def odom_callback(self, data):
+        """Keep the newest /odom (serialized) for feedback, results and corrections."""
+        self._odom_raw = data
+        self._odom_t = time.monotonic()
+
+    @property
+    def _odom(self):
+        """Newest valid pose (x, y, psi) from /odom, or None."""
+        data, self._odom_raw = self._odom_raw, None
+        if data is not None:
+            try:
+                p = deserialize_message(data, Odometry).pose.pose
+            except RuntimeError:   # rclpy's RMWError: bytes that do not decode
+                return self._odom_pose
+            values = (p.position.x, p.position.y, yaw_of(p.orientation))
+            if all(math.isfinite(v) for v in values):
+                self._odom_pose = values
+        return self._odom_pose
 
     def leg_forces_callback(self, msg):
         """Track tipping: a tipped platform cannot follow a path (until reset)."""
@@ -419,10 +496,17 @@ class PlannerNode(Node):
                         f'{plan.total_cycles} cycles)',
                    plan=plan, target=compose_targets(start, segments), start=start,
                    goal_handle=goal_handle, future=future, notes=notes,
-                   scale=(total_t, total_r))
+                   scale=(total_t, total_r), total_cycles=plan.total_cycles)
         for note in notes:
             self.get_logger().info(f'{ACTION_NAME}: {note}')
-        self._begin(job, list(plan.blocks))
+        if self._settings['pose_corrections'] > 0 and plan.segments:
+            job.segment = 0     # one segment at a time, each corrected from /odom
+            self._prepare(plan.blocks)
+            self._prepare_reverse(segments)
+            job.segment_target = compose_targets(start, segments[:1])
+            self._begin(job, list(plan.segments[0].blocks))
+        else:
+            self._begin(job, list(plan.blocks))
         return await future
 
     # -- jobs ------------------------------------------------------------------------------------
@@ -434,13 +518,119 @@ class PlannerNode(Node):
         if self._job is not None:
             self._finish(self._job, 'preempted', f'preempted by {job.name}')
         self._job = job
-        for block in blocks:   # the models' tables now, not mid-path
+        self._start_blocks(blocks)
+        self.get_logger().info(f'running {job.name}: {len(blocks)} blocks')
+
+    def _prepare(self, blocks):
+        """Build the models' tables for ``blocks`` now (seconds of CPU), not mid-path."""
+        for block in blocks:
             if self._settings['motor_model'] == 'dc':
                 self._dc_model.ratio(block.primitive.signs, block.primitive.kind, block.omega)
             self._tail_of(block)
+
+    def _prepare_reverse(self, segments):
+        """Build the tables of the reverse primitives too: corrections may go back."""
+        back = [Segment(kind=seg.kind, distance=seg.distance,
+                        direction=math.remainder(seg.direction + math.pi, 2.0 * math.pi),
+                        step_size=seg.step_size) if seg.kind == 'translate' else
+                Segment(kind=seg.kind, angle=-seg.angle, step_size=seg.step_size)
+                for seg in segments]
+        try:
+            self._prepare(plan_path(self._params, back,
+                                    margin=self._settings['speed_margin']).blocks)
+        except ValueError:
+            pass    # the forward plan exists; a correction plans (and reports) its own
+
+    def _start_blocks(self, blocks):
+        self._prepare(blocks)
         self._executor.start(blocks)
         self._publishing = True
-        self.get_logger().info(f'running {job.name}: {len(blocks)} blocks')
+
+    def _fresh_odom(self):
+        """Return the newest /odom pose if it is fresh, else None."""
+        if self._odom is None or time.monotonic() - self._odom_t > ODOM_FRESH_S:
+            return None
+        return self._odom
+
+    def _next_stage(self, job):
+        """
+        Continue a job that runs segment by segment; return False when it is complete.
+
+        After a segment: a correction pass if /odom shows an error beyond
+        CORRECTION_FRACTION of the goal tolerance and beyond one step (at most
+        ``pose_corrections`` passes), else the next segment.
+        """
+        if job.plan is None or job.segment < 0:
+            return False
+        k = job.segment
+        seg_plan = job.plan.segments[k]
+        seg = seg_plan.segment
+        pose = self._fresh_odom()
+        if job.corrections < self._settings['pose_corrections'] and seg_plan.step_size > 0.0:
+            if pose is None:
+                note = 'no fresh /odom: pose corrections skipped (open loop)'
+                if note not in job.notes:
+                    job.notes += (note,)
+                    self.get_logger().warning(f'{job.name}: {note}')
+            else:
+                size = seg.distance if seg.kind == 'translate' else abs(seg.angle)
+                threshold = CORRECTION_FRACTION * self._settings['goal_tolerance'] * size
+                target = job.segment_target
+                error = pose_error(seg.kind, pose, target)
+                step = seg_plan.step_size * min(1.0, max(
+                    error / (CORRECTION_CYCLES * seg_plan.step_size), MIN_CORRECTION_STEP))
+                fix = correction_segment(seg.kind, pose, target, step,
+                                         max(threshold, CORRECTION_MIN_STEPS * seg_plan.step_size))
+                if fix is not None and error > job.last_error:
+                    # a stop that came late (a loaded machine): the next pass is
+                    # as likely to land as the first
+                    self.get_logger().warning(
+                        f'{job.name}: segment {k}: the correction overshot (error '
+                        f'{job.last_error:.3g} -> {error:.3g})')
+                if fix is not None and self._correct(job, k, fix, pose, target):
+                    job.last_error = error
+                    return True
+        job.segment += 1
+        job.corrections = 0
+        job.last_error = math.inf
+        if job.segment >= len(job.plan.segments):
+            return False
+        # the next segment starts where this one ended (PathSegment: the body frame of the
+        # pose where it starts); without a pose, where it should have ended
+        start = pose if pose is not None else job.segment_target
+        job.segment_target = compose_targets(start, [job.plan.segments[job.segment].segment])
+        self._continue(job, list(job.plan.segments[job.segment].blocks))
+        return True
+
+    def _continue(self, job, blocks):
+        """Run the next blocks of a job that runs segment by segment."""
+        job.cycles_before += self._executor.status().cycles_done
+        self._start_blocks(blocks)
+
+    def _correct(self, job, k, fix, pose, target):
+        """Start the correction pass ``fix`` of segment ``k``; False if it cannot be planned."""
+        kind = job.plan.segments[k].segment.kind
+        unit, scale = ('um', 1e6) if kind == 'translate' else ('mrad', 1e3)
+        error = pose_error(kind, pose, target) * scale
+        try:
+            plan = plan_path(self._params, [fix], margin=self._settings['speed_margin'])
+        except ValueError as exc:
+            self.get_logger().warning(f'{job.name}: segment {k}: no correction of '
+                                      f'{error:.3f} {unit}: {exc}')
+            return False
+        blocks = [replace(b, segment_index=k) for b in plan.blocks]
+        if not blocks:
+            return False
+        job.corrections += 1
+        job.corrected += 1
+        job.total_cycles += plan.total_cycles
+        after = 'its open-loop pass' if job.corrections == 1 else 'a correction'
+        self.get_logger().info(
+            f'{job.name}: segment {k}: {error:.3f} {unit} off after {after}; correction '
+            f'{job.corrections}: {plan.total_cycles} cycles of '
+            f'{plan.segments[0].step_size * scale:.4g} {unit}')
+        self._continue(job, blocks)
+        return True
 
     def _stop_job(self, reason):
         if self._job is not None:
@@ -471,13 +661,23 @@ class PlannerNode(Node):
             job.failed = True
         if job.goal_handle is not None and job.goal_handle.is_active:
             x, y, psi = self._odom or (math.nan, math.nan, math.nan)
+            done, total = self._job_cycles(job, status)
             job.goal_handle.publish_feedback(FollowPath.Feedback(
-                segment_index=max(status.segment_index, 0), cycles_done=status.cycles_done,
-                cycles_total=status.cycles_total, x=x, y=y, psi=psi))
+                segment_index=max(status.segment_index, 0), cycles_done=done,
+                cycles_total=total, x=x, y=y, psi=psi))
         if self._executor.done:
+            if not (job.failed or status.cancelled) and self._next_stage(job):
+                return
             outcome = ('failed' if job.failed else 'cancelled' if status.cancelled else 'done')
             self._finish(job, outcome, '')
             self._publishing = False
+
+    @staticmethod
+    def _job_cycles(job, status):
+        """Return (cycles done, cycles planned) of the whole job."""
+        if job.plan is None or job.segment < 0:
+            return status.cycles_done, status.cycles_total
+        return job.cycles_before + status.cycles_done, job.total_cycles
 
     def _publish_command(self):
         self._command.header.stamp = self.get_clock().now().to_msg()
@@ -493,14 +693,15 @@ class PlannerNode(Node):
         error_rad = abs(math.remainder(final[2] - job.target[2], 2.0 * math.pi))
         tol = self._settings['goal_tolerance']
         status = self._executor.status()
-        step_t = max([b.step for b in self._executor.blocks
-                      if b.primitive.kind == 'translation'] or [0.0])
-        step_r = max([b.step for b in self._executor.blocks
-                      if b.primitive.kind == 'rotation'] or [0.0])
+        blocks = job.plan.blocks if job.plan is not None else self._executor.blocks
+        step_t = max([b.step for b in blocks if b.primitive.kind == 'translation'] or [0.0])
+        step_r = max([b.step for b in blocks if b.primitive.kind == 'rotation'] or [0.0])
         success = (outcome == 'done' and error_m <= max(tol * job.scale[0], step_t) + 1e-12
                    and error_rad <= max(tol * job.scale[1], step_r) + 1e-12)
-        summary = (f'{outcome}: {status.cycles_done} cycles; error {error_m * 1e6:.3f} um, '
-                   f'{error_rad * 1e3:.4f} mrad')
+        if job.corrected:
+            job.notes += (f'{job.corrected} pose correction pass(es) from {TOPIC_ODOM}',)
+        summary = (f'{outcome}: {self._job_cycles(job, status)[0]} cycles; error '
+                   f'{error_m * 1e6:.3f} um, {error_rad * 1e3:.4f} mrad')
         notes = '; '.join(n for n in (message,) + tuple(job.notes) if n)
         text = summary + (f'; {notes}' if notes else '')
         self.get_logger().info(f'{job.name}: {text}')
