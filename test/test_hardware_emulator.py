@@ -537,26 +537,38 @@ def test_serial_backend_reports_a_port_without_a_board(tmp_path):
         os.close(slave)
 
 
-def test_board_emulator_command_prints_its_path_and_exits_on_sigterm(tmp_path):
-    link = str(tmp_path / 'board')
+def _emulator_session(link, args, check):
+    """
+    Run ``vibrobot board-emulator --link link *args``, configure a backend, stop it.
+
+    ``check(backend)`` asserts on the configured backend; returns (exit status, stderr).
+    """
     proc = subprocess.Popen([os.path.join(BIN, 'vibrobot'), 'board-emulator', '--link', link,
-                             '--watchdog-ms', '300'],
+                             *args],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
-        first = proc.stdout.readline().strip()
-        assert first == link
-        assert os.path.islink(link) and os.readlink(link).startswith('/dev/pts/')
+        assert proc.stdout.readline().strip() == link
         backend = SerialBackend(link, link_timeout_s=2.0)
         assert backend.on_configure() is CallbackReturn.SUCCESS, backend.last_error
-        assert backend.info.watchdog_s == pytest.approx(0.2)   # requested by the HELLO
+        check(backend)
         backend.shutdown()
         proc.send_signal(signal.SIGTERM)
-        out, err = proc.communicate(timeout=10)
+        _, err = proc.communicate(timeout=10)
     finally:
         if proc.poll() is None:
             proc.kill()
             proc.communicate()
-    assert proc.returncode == 0, err
+    return proc.returncode, err
+
+
+def test_board_emulator_command_prints_its_path_and_exits_on_sigterm(tmp_path):
+    link = str(tmp_path / 'board')
+
+    def check(backend):
+        assert os.path.islink(link) and os.readlink(link).startswith('/dev/pts/')
+        assert backend.info.watchdog_s == pytest.approx(0.2)   # requested by the HELLO
+    code, err = _emulator_session(link, ['--watchdog-ms', '300'], check)
+    assert code == 0, err
     assert 'Traceback' not in err and 'host connected' in err, err
     assert not os.path.lexists(link)
 
@@ -571,22 +583,11 @@ def test_board_emulator_command_refuses_bad_options():
 
 def test_board_emulator_command_emulates_an_older_board(tmp_path):
     link = str(tmp_path / 'board')
-    proc = subprocess.Popen([os.path.join(BIN, 'vibrobot'), 'board-emulator', '--link', link,
-                             '--max-version', '1'],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    try:
-        assert proc.stdout.readline().strip() == link
-        backend = SerialBackend(link, link_timeout_s=2.0)
-        assert backend.on_configure() is CallbackReturn.SUCCESS, backend.last_error
+
+    def check(backend):
         assert backend.info.protocol_version == 1 and not backend.info.angle_terms
-        backend.shutdown()
-        proc.send_signal(signal.SIGTERM)
-        out, err = proc.communicate(timeout=10)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.communicate()
-    assert proc.returncode == 0, err
+    code, err = _emulator_session(link, ['--max-version', '1'], check)
+    assert code == 0, err
     assert 'protocol versions 1\n' in err and 'host connected: protocol version 1,' in err, err
     result = subprocess.run([os.path.join(BIN, 'vibrobot'), 'board-emulator',
                              '--max-version', '3'], capture_output=True, text=True,
