@@ -28,19 +28,23 @@ import numpy as np
 
 from vibrobot_ros.analysis import x_total
 from vibrobot_ros.params import load_params
-from vibrobot_ros.physics.motor import voltage_for_speed
+from vibrobot_ros.physics.motor import gravity_compensation_voltage, voltage_for_speed
 from vibrobot_ros.physics.simulation import PlatformSimulator, warm_up
 
 RPM = 2.0 * math.pi / 60.0
 
 
-def run_case(params, spc, duration, voltage):
-    """Return (real-time factor, CPU-time factor, mean step, mean motor speed, event counts)."""
+def run_case(params, spc, duration, voltage, compensation=0.0):
+    """
+    Return (real-time factor, CPU-time factor, mean step, mean motor speed, event counts).
+
+    ``compensation``: the angle-locked sin(theta) voltage of the driven motors [V].
+    """
     w = 10218.0 * RPM
     sim = PlatformSimulator(params, steps_per_cycle=spc)
     if voltage:
         V = voltage_for_speed(params.motor, w)
-        sim.set_voltages((-V, 0.0, V))
+        sim.set_voltages((-V, 0.0, V), (compensation, 0.0, compensation))
     else:
         sim.set_motor_speeds((-w, 0.0, w))
     sim.set_reference_motor(2)
@@ -73,9 +77,15 @@ def main():
           f'{args.duration:g} s simulated per case, one core')
     print(f'{"input":<12}{"steps/rev":>10}{"x real time":>13}{"(cpu)":>8}{"step [um]":>12}'
           f'{"x_total [um]":>14}{"step error":>12}   events per cycle')
-    for voltage in (False, True):
+    # motor model: plain voltages (the speed ripples within a revolution), and with the
+    # driver's gravity compensation, in full (needs 1.54 V) and as the 1.5 V limit leaves it
+    vg = gravity_compensation_voltage(params)
+    room = 1.5 - voltage_for_speed(params.motor, 10218.0 * RPM)
+    cases = [('ideal speed', False, 0.0), ('motor model', True, 0.0),
+             ('+ comp.', True, vg), ('+ comp. 1.5V', True, min(vg, room))]
+    for label, voltage, comp in cases:
         for spc in args.spc:
-            runs = [run_case(params, spc, args.duration, voltage)
+            runs = [run_case(params, spc, args.duration, voltage, comp)
                     for _ in range(max(1, args.repeat))]
             rtf = max(r[0] for r in runs)
             cpu = max(r[1] for r in runs)
@@ -84,7 +94,6 @@ def main():
             cycles = speed * args.duration / (2 * math.pi)
             per = ', '.join(f'{k} {v / cycles:.2f}' for k, v in sorted(events.items())
                             if not k.startswith('motor'))
-            label = 'motor model' if voltage else 'ideal speed'
             print(f'{label:<12}{spc:>10}{rtf:>13.1f}{cpu:>8.1f}{step * 1e6:>12.6f}'
                   f'{ref * 1e6:>14.6f}{(step - ref) / ref:>12.2e}   {per}')
 

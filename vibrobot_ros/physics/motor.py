@@ -35,8 +35,11 @@ def applied_voltage(theta, V, Vs, Vc):
 @jit
 def motor_drive(P, theta, V, Vs, Vc):
     """Torque available to start the motor from rest: (k_T/R) V(theta) - m g r sin(theta) [N m]."""
-    return (P[I_KT] / P[I_R] * applied_voltage(theta, V, Vs, Vc)
-            - P[I_m] * P[I_g] * P[I_r] * math.sin(theta))
+    s = math.sin(theta)       # one sine for the gravity torque and the sin term
+    drive = P[I_KT] / P[I_R] * (V + Vs * s) - P[I_m] * P[I_g] * P[I_r] * s
+    if Vc != 0.0:
+        drive += P[I_KT] / P[I_R] * Vc * math.cos(theta)
+    return drive
 
 
 @jit
