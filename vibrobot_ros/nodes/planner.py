@@ -557,8 +557,9 @@ class PlannerNode(Node):
         Continue a job that runs segment by segment; return False when it is complete.
 
         After a segment: a correction pass if /odom shows an error beyond
-        CORRECTION_FRACTION of the goal tolerance and beyond one step (at most
-        ``pose_corrections`` passes), else the next segment.
+        CORRECTION_FRACTION of the goal tolerance and beyond CORRECTION_MIN_STEPS
+        steps (at most ``pose_corrections`` passes), else the next segment, whose
+        target is taken from the pose where it starts.
         """
         if job.plan is None or job.segment < 0:
             return False
