@@ -30,7 +30,7 @@ Interfaces (reliable, keep last 10, volatile, unless said otherwise):
 - subscribes ``/joint_states`` (sensor-data QoS) for the motor angles and
   speeds that time the steps, and ``/odom`` for feedback, results and the
   pose corrections: stepping is open loop, as in Sec. 8, but with
-  ``pose_corrections`` > 0 (default 3) a /follow_path goal runs one segment
+  ``pose_corrections`` > 0 (opt-in; default 0) a /follow_path goal runs one segment
   at a time, and after each the planner measures the pose and, while the
   segment's error exceeds half the goal tolerance and CORRECTION_MIN_STEPS
   steps (from the pose where the segment started), steps the
@@ -51,6 +51,7 @@ omega_tip / omega_hop, as the driver's), ``control_rate_hz``,
 (how close a /cmd_step direction must be to a primitive).
 """
 
+import collections
 from dataclasses import dataclass, replace
 import math
 import time
@@ -105,6 +106,10 @@ RUNAWAY_FACTOR, RUNAWAY_MARGIN = 3, 100
 
 #: Largest command latency the stop estimate learns [s].
 MAX_LATENCY_S = 0.2
+#: The latency estimate is the median of this many latest stops: on a loaded machine a
+#: zero command now and then arrives 50-150 ms late (typically 5-20 ms), and one such
+#: stop must not make the next blocks end early by that much.
+LATENCY_STOPS = 5
 
 _SETTING_NAMES = ('speed_margin', 'control_rate_hz', 'goal_tolerance', 'direction_tolerance',
                   'motor_model', 'command_latency_s', 'driver_ramp_rate_v_per_s',
@@ -118,11 +123,11 @@ CORRECTION_FRACTION = 0.5
 #: A correction pass takes at least this many cycles (smaller steps for a small error): a
 #: block ends within about a step of its target in the core, within a few steps over DDS
 #: on a loaded machine (stop latency), so the error left scales with the step size.
-CORRECTION_CYCLES = 10
+CORRECTION_CYCLES = 16
 #: Errors within this many of the segment's steps are left: an open-loop stop lands
 #: within a few steps (more when a loaded machine delays the zero command), so a
 #: correction of a few steps is as likely to overshoot as to help.
-CORRECTION_MIN_STEPS = 4
+CORRECTION_MIN_STEPS = 8
 #: ... but steps of at least this fraction of the segment's: smaller steps need speeds
 #: close to omega_c, where the short block ends before the driver's speed loop settled
 #: and the step, steep in the speed, is far from the planned one.
@@ -196,8 +201,10 @@ class PlannerNode(Node):
         stop_speed = STOP_FRACTION * min(omega_sl(self._params.platform, 'translation'),
                                          omega_sl(self._params.platform, 'rotation'))
         self._dc_model = self._new_dc_model(self._params, self._settings)
-        self._spin_down_steps = {}    # primitive name -> motion of the spin-down [steps]
+        self._spin_down_steps = {}    # (primitive, speed) -> motion of the spin-down [steps]
+        self._tail_memo = (None, 0.0)   # the last _tail_of: ((key, omega, latency), tail)
         self._latency = self._settings['command_latency_s']   # learned from the stops [s]
+        self._latencies = collections.deque([self._latency], maxlen=LATENCY_STOPS)
         self._executor = StepExecutor(self._step_of, stop_speed, tail_of=self._tail_of,
                                       on_tail=self._learn_tail)
         self._job = None
@@ -269,7 +276,7 @@ class PlannerNode(Node):
         self.declare_parameter('driver_voltage_limit', 1.5, double_descriptor(
             "the driver's voltage_limit [V] (what it leaves for the angle-locked term)",
             0.0, 3.0))
-        self.declare_parameter('pose_corrections', 3, ParameterDescriptor(
+        self.declare_parameter('pose_corrections', 0, ParameterDescriptor(
             description='correction passes per /follow_path segment from the measured pose '
                         '(/odom): after a segment the planner steps the remaining error '
                         '(back or forth) while it exceeds half the goal tolerance and '
@@ -315,8 +322,10 @@ class PlannerNode(Node):
             self._dc_model = self._new_dc_model(params, settings)
         if params is not self._params or changes:
             self._spin_down_steps = {}
+            self._tail_memo = (None, 0.0)
         if 'command_latency_s' in changes:
             self._latency = settings['command_latency_s']
+            self._latencies = collections.deque([self._latency], maxlen=LATENCY_STOPS)
         self._params = params
         self._settings = settings
         return SetParametersResult(successful=True)
@@ -344,7 +353,7 @@ class PlannerNode(Node):
         ramp; :func:`~vibrobot_ros.analysis.motor_ripple.stop_tail`, at the
         block's speed), and the command latency (DDS, the driver's period),
         during which the motors keep their speed: latency * omega / (2 pi) more
-        steps.  The latency is learned from every stop and shared by all
+        steps.  The latency is the median of the last LATENCY_STOPS stops, shared by all
         primitives.  A short block may stop before the speed loop settled, off
         its planned speed, where the step (steep in the speed) differs.
         """
@@ -361,8 +370,12 @@ class PlannerNode(Node):
             else:   # ideal speed sources stop at once
                 self._spin_down_steps[key] = 0.0
         w = block.omega if omega is None else abs(float(omega))
-        revs = self._latency * w / (2.0 * math.pi)
-        return (self._spin_down_steps[key] + revs) * self._step_at(block, w)
+        memo = (key, w, self._latency)
+        if self._tail_memo[0] != memo:   # asked at every sample; w changes once a revolution
+            revs = self._latency * w / (2.0 * math.pi)
+            self._tail_memo = (memo, (self._spin_down_steps[key] + revs)
+                               * self._step_at(block, w))
+        return self._tail_memo[1]
 
     def _step_at(self, block, omega):
         """Model step at speed ``omega`` (the block's step outside the model's range)."""
@@ -382,7 +395,8 @@ class PlannerNode(Node):
         spin = self._spin_down_steps[(block.primitive.name, round(block.omega, -1))]
         measured = length / step - spin
         latency = min(max(measured * 2.0 * math.pi / w, 0.0), MAX_LATENCY_S)
-        self._latency = 0.5 * self._latency + 0.5 * latency
+        self._latencies.append(latency)
+        self._latency = float(np.median(self._latencies))
         self.get_logger().debug(f'stop after {block.primitive.name} at {w / RPM:.0f} rpm: '
                                 f'{length / step:.2f} steps; command latency now '
                                 f'{self._latency * 1e3:.1f} ms')
