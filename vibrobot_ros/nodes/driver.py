@@ -26,6 +26,8 @@ Topics (reliable, keep last 10, volatile, unless said otherwise):
   ``velocity`` [rad/s], either may be empty.  Sample times are the header
   stamps (the receive time where a stamp is zero).  Older than
   ``feedback_timeout_s`` (receive time): OMEGA runs on feed-forward only.
+  Messages are kept serialized and only the newest is decoded, once per
+  control period (at ~1 kHz, decoding each cost CPU the loop does not use).
 - publishes ``/motors/voltage_command`` (MotorCommand, mode VOLTAGE) at
   ``control_rate_hz``, also when idle (0 V).  For OMEGA commands its
   ``sin_term`` holds ``gravity_compensation`` (R/k_T) m g r per running motor,
@@ -168,6 +170,7 @@ class DriverNode(Node):
         self._t0_ns = self.get_clock().now().nanoseconds  # controller time origin
         self._stamp0_ns = None        # first JointState stamp (origin of sample times)
         self._joint = None            # (receive time, sample time, theta, omega)
+        self._joint_bytes = None      # newest /joint_states, serialized, and its receive time
         self._warned = {}             # kind -> (last warning monotonic time, suppressed)
         self._rejected = 0
         self._last_rejection = ''
@@ -182,8 +185,10 @@ class DriverNode(Node):
         self._diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', DEFAULT_QOS)
         self._command_sub = self.create_subscription(
             MotorCommand, TOPIC_COMMAND, self.motor_command_callback, DEFAULT_QOS, raw=True)
+        # ~1 kHz, of which the 500 Hz loop uses the newest: kept serialized, decoded there
         self._joint_sub = self.create_subscription(
-            JointState, TOPIC_JOINTS, self.joint_states_callback, qos_profile_sensor_data)
+            JointState, TOPIC_JOINTS, self._joint_bytes_callback, qos_profile_sensor_data,
+            raw=True)
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.add_post_set_parameters_callback(self._post_set_parameters)
         self._output = MotorCommand(mode=MotorCommand.VOLTAGE)
@@ -217,6 +222,7 @@ class DriverNode(Node):
     @property
     def joint_sample(self):
         """Newest valid /joint_states sample: (receive time, sample time, theta, omega)."""
+        self._decode_joints()
         return self._joint
 
     # -- parameters ----------------------------------------------------------------
@@ -371,8 +377,29 @@ class DriverNode(Node):
         if report.any_clamped:
             self._report_clamp(report)
 
-    def joint_states_callback(self, msg):
-        """Keep the newest valid sample of the three motors for the control loop."""
+    def _joint_bytes_callback(self, data):
+        self._joint_bytes = (data, self._now())
+
+    def _decode_joints(self):
+        """Decode the newest serialized /joint_states, if a new one arrived."""
+        pending, self._joint_bytes = self._joint_bytes, None
+        if pending is None:
+            return
+        data, received = pending
+        try:
+            msg = deserialize_message(data, JointState)
+        except RuntimeError:  # rclpy's RMWError: the bytes do not decode
+            self._warn('joints', f'ignored JointState on {TOPIC_JOINTS}: '
+                                 f'{len(data)} bytes do not decode')
+            return
+        self.joint_states_callback(msg, received)
+
+    def joint_states_callback(self, msg, received=None):
+        """
+        Keep the newest valid sample of the three motors for the control loop.
+
+        ``received``: its receive time on the node's clock [s] (default: now).
+        """
         try:
             names = [str(n) for n in msg.name]
         except TypeError:
@@ -390,7 +417,7 @@ class DriverNode(Node):
             self._warn('joints', f'ignored JointState on {TOPIC_JOINTS}: '
                                  f'{reason or "no position or velocity of the motors"}')
             return
-        now = self._now()
+        now = self._now() if received is None else received
         stamp_ns = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
         if stamp_ns > 0:  # as seconds after the first stamp seen (keeps float precision)
             if self._stamp0_ns is None:
@@ -405,6 +432,7 @@ class DriverNode(Node):
         now_time = self.get_clock().now()
         now = (now_time.nanoseconds - self._t0_ns) * 1e-9
         theta = omega = sample_t = None
+        self._decode_joints()
         joint = self._joint
         if joint is not None and now - joint[0] <= self._settings.feedback_timeout_s:
             _, sample_t, theta, omega = joint
