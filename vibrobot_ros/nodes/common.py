@@ -30,6 +30,7 @@ from ..params import load_params, PARAMETER_SCHEMA, params_from_mapping
 
 __all__ = [
     'DEFAULT_QOS', 'MOTOR_NAMES', 'RANGE_HIGH_FINITE', 'check_platform_update',
+    'command_limit_reason',
     'declare_platform_parameters', 'double_descriptor', 'params_from_node',
     'run_until_signal', 'stamp_from_seconds', 'StopRequest', 'subnormal_reason',
     'validate_angle_terms',
@@ -196,6 +197,31 @@ def subnormal_reason(arrays):
             return (f"field '{field}[{i}]' = {array[i]!r} is subnormal: garbage from a "
                     'publisher that set fewer than 3 values? (Kilted skips field checks '
                     'unless ROS_PYTHON_CHECK_FIELDS=1)')
+    return ''
+
+
+def command_limit_reason(values, sin_term, cos_term, limit, unit):
+    """
+    Return why checked command arrays are refused, or '' if they are accepted.
+
+    Refused: a subnormal entry (:func:`subnormal_reason`), |value| above
+    ``limit`` [``unit``], and, for voltages (``unit`` 'V'), a peak
+    |value| + hypot(sin_term, cos_term) above ``limit``.
+    """
+    tiny = subnormal_reason((('value', values), ('sin_term', sin_term),
+                             ('cos_term', cos_term)))
+    if tiny:
+        return tiny
+    worst = int(np.argmax(np.abs(values)))
+    if abs(values[worst]) > limit:
+        return (f"field 'value[{worst}]' = {values[worst]:g} {unit} exceeds the limit "
+                f'{limit:g} {unit}')
+    if unit == 'V':
+        peak = np.abs(values) + np.hypot(sin_term, cos_term)
+        i = int(np.argmax(peak))
+        if peak[i] > limit:
+            return (f"fields 'value[{i}]', 'sin_term[{i}]', 'cos_term[{i}]' give a peak "
+                    f'voltage {peak[i]:g} V above the limit {limit:g} V')
     return ''
 
 

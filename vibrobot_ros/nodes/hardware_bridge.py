@@ -75,8 +75,8 @@ from tf2_msgs.msg import TFMessage
 from vibrobot_interfaces.msg import MotorCommand
 
 from .common import (
-    declare_platform_parameters, DEFAULT_QOS, double_descriptor, MOTOR_NAMES,
-    run_until_signal, subnormal_reason, validate_angle_terms, validate_motor_command,
+    command_limit_reason, declare_platform_parameters, DEFAULT_QOS, double_descriptor,
+    MOTOR_NAMES, run_until_signal, validate_angle_terms, validate_motor_command,
 )
 from ..hardware.backend import BackendState
 from ..hardware.motor_bank import MotorBank
@@ -253,7 +253,8 @@ class HardwareBridgeNode(Node):
         if ok:
             ok, reason, sin_term, cos_term = validate_angle_terms(msg)
         if ok:
-            reason = self._check_limits(values, sin_term, cos_term)
+            reason = command_limit_reason(values, sin_term, cos_term, MAX_VOLTAGE_FACTOR
+                                          * self._params.motor.V_nominal, 'V')
             ok = not reason
         if not ok:
             with self._lock:
@@ -266,25 +267,6 @@ class HardwareBridgeNode(Node):
             self._command = values
             self._terms = (sin_term, cos_term)
             self._command_t = time.monotonic()
-
-    def _check_limits(self, values, sin_term, cos_term):
-        """Return why finite command arrays are refused (subnormal, too large), or ''."""
-        tiny = subnormal_reason((('value', values), ('sin_term', sin_term),
-                                 ('cos_term', cos_term)))
-        if tiny:
-            return tiny
-        limit = MAX_VOLTAGE_FACTOR * self._params.motor.V_nominal
-        worst = int(np.argmax(np.abs(values)))
-        if abs(values[worst]) > limit:
-            return (f"field 'value[{worst}]' = {values[worst]:g} V exceeds "
-                    f'{limit:g} V ({MAX_VOLTAGE_FACTOR:g} x V_nominal)')
-        peak = np.abs(values) + np.hypot(sin_term, cos_term)
-        i = int(np.argmax(peak))
-        if peak[i] > limit:
-            return (f"fields 'value[{i}]', 'sin_term[{i}]', 'cos_term[{i}]' give a peak "
-                    f'voltage {peak[i]:g} V above {limit:g} V ({MAX_VOLTAGE_FACTOR:g} x '
-                    'V_nominal)')
-        return ''
 
     def pose_callback(self, msg):
         """Republish an external pose (PoseStamped or Odometry) as /odom and /tf."""

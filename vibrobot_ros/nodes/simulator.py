@@ -76,8 +76,8 @@ from vibrobot_interfaces.msg import LegForces, MotorCommand
 from vibrobot_interfaces.srv import Reset
 
 from .common import (
-    check_platform_update, declare_platform_parameters, DEFAULT_QOS, double_descriptor,
-    MOTOR_NAMES, stamp_from_seconds, subnormal_reason, validate_angle_terms,
+    check_platform_update, command_limit_reason, declare_platform_parameters, DEFAULT_QOS,
+    double_descriptor, MOTOR_NAMES, stamp_from_seconds, validate_angle_terms,
     validate_motor_command,
 )
 from ..analysis.run_mode import RunModeMonitor
@@ -274,25 +274,12 @@ class SimulatorNode(Node):
             ok, reason, sin_term, cos_term = validate_angle_terms(msg)
             terms = (sin_term, cos_term)
         if ok:
-            limit = (MAX_VOLTAGE_FACTOR * self._params.motor.V_nominal
-                     if expected == MotorCommand.VOLTAGE else MAX_OMEGA_RAD_S)
-            worst = int(np.argmax(np.abs(values)))
-            tiny = subnormal_reason((('value', values), ('sin_term', terms[0]),
-                                     ('cos_term', terms[1])))
-            if tiny:
-                ok, reason = False, tiny
-            elif abs(values[worst]) > limit:
-                ok = False
-                unit = 'V' if expected == MotorCommand.VOLTAGE else 'rad/s'
-                reason = (f"field 'value[{worst}]' = {values[worst]:g} {unit} exceeds the "
-                          f'limit {limit:g} {unit}')
-            else:
-                peak = np.abs(values) + np.hypot(*terms)
-                if expected == MotorCommand.VOLTAGE and np.max(peak) > limit:
-                    i = int(np.argmax(peak))
-                    ok = False
-                    reason = (f"fields 'value[{i}]', 'sin_term[{i}]', 'cos_term[{i}]' give a "
-                              f'peak voltage {peak[i]:g} V above the limit {limit:g} V')
+            voltage = expected == MotorCommand.VOLTAGE
+            reason = command_limit_reason(
+                values, *terms,
+                MAX_VOLTAGE_FACTOR * self._params.motor.V_nominal if voltage else MAX_OMEGA_RAD_S,
+                'V' if voltage else 'rad/s')
+            ok = not reason
         if not ok:
             with self._lock:
                 self._rejected += 1
