@@ -278,6 +278,42 @@ def test_voltage_angle_terms_apply_as_the_board_applies_them(make):
     np.testing.assert_allclose(h.node._sim.angle_terms[0], [0.0, 0.0, vg])
 
 
+def test_angle_stop_holds_the_motors_at_the_angle_until_another_stop(make):
+    # MotorCommand's angle stop, as a board applies it: the motors run on the driver's
+    # repeated command until motor F reaches the angle, then 0 V for as long as the
+    # commands carry that stop; an invalid stop is refused by field name.
+    h = make()
+    joints = h.subscribe('/joint_states', JointState)
+    h.wait_for_command_subscriber()
+    run = MotorCommand(mode=MotorCommand.VOLTAGE, value=[-1.3, 0.0, 1.3])
+    h.command_pub.publish(run)
+    assert h.spin_until(lambda: joints[-1].velocity[2] > 500.0)
+    stop = joints[-1].position[2] + 2.0 * math.pi * 20.0
+    run.stop_sense, run.stop_motor, run.stop_angle = MotorCommand.STOP_CCW, 2, stop
+    latched = []
+    deadline = time.monotonic() + TIMEOUT
+    while time.monotonic() < deadline and len(latched) < 100:
+        h.command_pub.publish(run)            # as the driver repeats it
+        h.executor.spin_once(timeout_sec=0.002)
+        if h.node._sim.angle_stop_latched:
+            latched.append(joints[-1])
+    assert len(latched) == 100
+    assert h.spin_until(lambda: joints[-1].velocity[2] == 0.0)
+    assert joints[-1].position[2] > stop       # spun down past the angle, then stuck
+    assert joints[-1].position[2] - stop < 2.0 * math.pi * 3.0
+    np.testing.assert_array_equal(h.node._sim.inputs, [0.0, 0.0, 0.0])
+    rejected = h.node._rejected
+    for field, value in (('stop_sense', 3), ('stop_motor', 4), ('stop_angle', math.inf)):
+        bad = MotorCommand(mode=MotorCommand.VOLTAGE, value=[0.0, 0.0, 1.3], stop_sense=1)
+        setattr(bad, field, value)
+        h.node.voltage_command_callback(bad)
+    assert h.node._rejected == rejected + 3
+    assert h.node._sim.angle_stop[2] == stop
+    run.stop_sense = MotorCommand.STOP_NONE   # released: the motors run again
+    h.command_pub.publish(run)
+    assert h.spin_until(lambda: joints[-1].velocity[2] > 500.0)
+
+
 def test_reset_returns_to_pose_with_motors_stopped(make):
     h = make(motor_input='omega')
     odom = h.subscribe('/odom', Odometry)

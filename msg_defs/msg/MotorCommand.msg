@@ -18,3 +18,17 @@ float64[3] value          # per motor, order D, E, F: volts [V] (VOLTAGE) or rad
 # does not ripple within a revolution. All 0: plain voltages.
 float64[3] sin_term
 float64[3] cos_term
+
+# Angle stop: ends a run of motor cycles on the motor board, at an angle, so that a zero
+# command that comes late (a loaded host, DDS) adds no revolutions. With stop_sense +1
+# (-1), once motor stop_motor (0, 1, 2 = D, E, F) has turned counterclockwise (clockwise)
+# to stop_angle or past it [rad, its unwrapped /joint_states position], every motor is
+# driven at 0 V (in OMEGA mode at 0 rad/s), angle terms included, for as long as the
+# commands carry this same stop (sense, motor and angle); a command with another stop, or
+# none, releases it. stop_sense 0: no stop (the other two fields are then ignored).
+int8 STOP_CCW=1
+int8 STOP_NONE=0
+int8 STOP_CW=-1
+int8 stop_sense
+uint8 stop_motor
+float64 stop_angle

@@ -26,6 +26,7 @@ from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 
+from ..control.angle_stop import check_stop_spec
 from ..params import load_params, PARAMETER_SCHEMA, params_from_mapping
 
 __all__ = [
@@ -33,6 +34,7 @@ __all__ = [
     'command_limit_reason',
     'declare_platform_parameters', 'double_descriptor', 'params_from_node',
     'run_until_signal', 'stamp_from_seconds', 'StopRequest', 'subnormal_reason',
+    'validate_angle_stop',
     'validate_angle_terms',
     'validate_motor_command',
 ]
@@ -244,6 +246,19 @@ def validate_angle_terms(msg):
                            f'voltages), got {values.tolist()}'), None, None
         terms.append(values)
     return True, '', terms[0], terms[1]
+
+
+def validate_angle_stop(msg):
+    """
+    Check the angle stop of a MotorCommand; return ``(ok, reason, spec)``.
+
+    ``spec``: ``(stop_sense, stop_motor, stop_angle)``, or None for no stop
+    (``stop_sense`` 0); see :mod:`vibrobot_ros.control.angle_stop`.  On
+    failure ``reason`` names the field.
+    """
+    spec, reason = check_stop_spec(getattr(msg, 'stop_sense', 0), getattr(msg, 'stop_motor', 0),
+                                   getattr(msg, 'stop_angle', 0.0))
+    return not reason, reason, spec
 
 
 def stamp_from_seconds(seconds):

@@ -15,10 +15,15 @@ Topics (all reliable, keep last 10, volatile; stamps are simulation time):
   naming the field.  A VOLTAGE command's angle-locked terms ``sin_term`` /
   ``cos_term`` are applied as a motor board applies them: motor i gets
   value[i] + sin_term[i] sin(theta_i) + cos_term[i] cos(theta_i), continuously
-  within the integration (the driver's gravity compensation).  A command
-  applies at the next tick.  (A ``float64[3]`` has no length on the wire: from a
-  publisher without field checks, a short array arrives with whatever memory
-  followed it, usually a subnormal number, hence that check.)
+  within the integration (the driver's gravity compensation).  Its angle
+  stop (``stop_sense``, ``stop_motor``, ``stop_angle``) is applied as a board
+  applies it: the core finds the instant the stop motor reaches the angle
+  within its integration (however long the tick) and holds every motor at
+  0 V (0 rad/s) from then on, for as long as the commands carry that stop
+  (:mod:`vibrobot_ros.control.angle_stop`).  A command applies at the next
+  tick.  (A ``float64[3]`` has no length on the wire: from a publisher
+  without field checks, a short array arrives with whatever memory followed
+  it, usually a subnormal number, hence that check.)
 - publishes ``/odom`` (nav_msgs/Odometry, ``odom`` -> ``base_link``, twist in
   base_link), ``/joint_states`` (``motor_d/e/f``: angle [rad], speed [rad/s],
   torque [N m]) and, with ``publish_clock``, ``/clock`` every tick
@@ -77,7 +82,8 @@ from vibrobot_interfaces.srv import Reset
 
 from .common import (
     check_platform_update, command_limit_reason, declare_platform_parameters, DEFAULT_QOS,
-    double_descriptor, MOTOR_NAMES, stamp_from_seconds, validate_angle_terms,
+    double_descriptor, MOTOR_NAMES, stamp_from_seconds, validate_angle_stop,
+    validate_angle_terms,
     validate_motor_command,
 )
 from ..analysis.run_mode import RunModeMonitor
@@ -269,10 +275,12 @@ class SimulatorNode(Node):
         """Validate a MotorCommand and hand it to the loop (applies at the next tick)."""
         expected = MOTOR_INPUTS[self._settings.motor_input]
         ok, reason, values = validate_motor_command(msg, expected_mode=expected)
-        terms = None
+        terms = stop = None
         if ok:
             ok, reason, sin_term, cos_term = validate_angle_terms(msg)
             terms = (sin_term, cos_term)
+        if ok:
+            ok, reason, stop = validate_angle_stop(msg)
         if ok:
             voltage = expected == MotorCommand.VOLTAGE
             reason = command_limit_reason(
@@ -289,7 +297,7 @@ class SimulatorNode(Node):
                 throttle_duration_sec=1.0)
             return
         with self._lock:
-            self._pending = (expected, values, terms)
+            self._pending = (expected, values, terms, stop)
 
     def reset_callback(self, request, response):
         """Put the platform at rest at (x, y, psi) with the motors stopped."""
@@ -348,8 +356,9 @@ class SimulatorNode(Node):
         """Apply the newest command, or stop the motors when the watchdog expires."""
         sim, s = self._sim, self._settings
         if self._pending is not None:
-            mode, values, terms = self._pending
+            mode, values, terms, stop = self._pending
             self._pending = None
+            sim.set_angle_stop(*(stop or (0,)))   # before the values, which it may hold at 0
             if mode == MotorCommand.VOLTAGE:
                 sim.set_voltages(values, *terms)
             else:
@@ -360,6 +369,7 @@ class SimulatorNode(Node):
                 self._watchdog_fired = False
         elif (self._last_command_t is not None and s.command_timeout_s > 0
               and sim.t - self._last_command_t >= s.command_timeout_s):
+            sim.set_angle_stop(0)
             self._stop_motors()
             self._last_command_t = None
             self._watchdog_fired = True

@@ -20,10 +20,19 @@ import numpy as np
 from . import integrator as K
 from .model import build_parameter_vector, LEG_NAMES, MOTOR_NAMES
 from .motor import applied_voltage, motor_torque
+from ..control.angle_stop import AngleStop, check_stop_spec
 
 __all__ = [
     'LegReport', 'PlatformSimulator', 'SimulationError', 'SimulationResult', 'simulate',
 ]
+
+#: Angle stop (:meth:`PlatformSimulator.set_angle_stop`): the integration is cut at the
+#: predicted crossing of the stop angle, in pieces of at most STOP_CHUNK_S while the stop
+#: motor does not approach it, and of at least STOP_MIN_DT_S; within STOP_TOLERANCE_RAD
+#: of the angle the stop latches.
+STOP_CHUNK_S = 1e-3
+STOP_MIN_DT_S = 1e-7
+STOP_TOLERANCE_RAD = 1e-6
 
 
 class SimulationError(RuntimeError):
@@ -158,6 +167,7 @@ class PlatformSimulator:
         self._ev_counts = np.zeros(K.N_EVENT_KINDS, dtype=np.int64)
         self._ev_read = 0
         self._cyc_n = np.zeros(1, dtype=np.int64)
+        self._angle_stop = AngleStop()
         self._update_scale()
 
     @property
@@ -251,6 +261,8 @@ class PlatformSimulator:
         """
         omega = _vector3('omega', omega)
         alpha = _vector3('alpha', alpha)
+        if self._angle_stop.latched:   # the angle stop holds the motors at 0
+            omega = alpha = np.zeros(3)
         self._ist[K.I_INPUT] = K.INPUT_IDEAL
         self._y[K.OM:K.OM + 3] = omega
         self._inp[:3] = alpha
@@ -269,6 +281,8 @@ class PlatformSimulator:
         volts = _vector3('voltages', volts)
         sin_term = _vector3('sin_term', sin_term)
         cos_term = _vector3('cos_term', cos_term)
+        if self._angle_stop.latched:   # the angle stop holds the motors at 0 V
+            volts = sin_term = cos_term = np.zeros(3)
         if self._ist[K.I_INPUT] != K.INPUT_VOLTAGE:
             self._ist[K.I_INPUT] = K.INPUT_VOLTAGE
             for i in range(3):  # a motor at rest starts stuck; advance() frees it
@@ -287,6 +301,45 @@ class PlatformSimulator:
     def angle_terms(self):
         """Angle-locked voltage terms (sin_term, cos_term), each (3,) [V] (zeros in omega mode)."""
         return self._inp[3:6].copy(), self._inp[6:].copy()
+
+    def set_angle_stop(self, sense=0, motor=0, angle=0.0):
+        """
+        Set the angle stop of the motor commands (MotorCommand's ``stop_*`` fields).
+
+        Once motor ``motor`` (0-2 for D-F) has turned in the sense ``sense``
+        (+1 counterclockwise, -1 clockwise) to ``angle`` [rad, unwrapped] or
+        past it, the motors are held at 0 V (ideal speed sources: at 0 rad/s)
+        for as long as the same stop is set; :meth:`advance_to` finds that
+        instant within the integration (to ~1e-6 rad), whatever the length
+        of the step it is asked for.  ``sense`` 0: no stop.  Another stop, or
+        none, releases it; call this before :meth:`set_voltages` /
+        :meth:`set_motor_speeds` of the same command, which then apply (see
+        :mod:`vibrobot_ros.control.angle_stop`).  Raises ValueError for an
+        invalid stop.
+        """
+        spec, reason = check_stop_spec(sense, motor, angle)
+        if reason:
+            raise ValueError(reason)
+        was = self._angle_stop.latched
+        self._angle_stop.set(spec)
+        if not was and self._angle_stop.update(self._y[K.TH:K.TH + 3]):
+            self._hold_stopped()
+
+    @property
+    def angle_stop(self):
+        """The angle stop ``(sense, motor, angle)`` set, or None."""
+        return self._angle_stop.spec
+
+    @property
+    def angle_stop_latched(self):
+        """True while the angle stop holds the motors at 0."""
+        return self._angle_stop.latched
+
+    def _hold_stopped(self):
+        if self.input_mode == 'voltage':
+            self.set_voltages((0.0, 0.0, 0.0))
+        else:
+            self.set_motor_speeds((0.0, 0.0, 0.0))
 
     def set_reference_motor(self, index):
         """Log the pose at every revolution of motor ``index`` (0-2 for D-F)."""
@@ -307,8 +360,21 @@ class PlatformSimulator:
         """Integrate to time ``t_end`` [s]."""
         if not math.isfinite(t_end):
             raise ValueError(f't_end must be finite, got {t_end!r}')
-        if t_end <= self.t:
-            return
+        while t_end > self.t:
+            stop = self._angle_stop
+            t_next = t_end
+            if stop.armed:  # integrate to the predicted crossing, then look again
+                remaining = stop.remaining(self._y[K.TH:K.TH + 3])
+                sense, motor, _ = stop.spec
+                w = sense * self._y[K.OM + motor]
+                dt = min(remaining / w, STOP_CHUNK_S) if w > 0.0 else STOP_CHUNK_S
+                t_next = min(t_end, self.t + max(dt, STOP_MIN_DT_S))
+            self._advance_kernel(t_next)
+            if stop.armed and (stop.remaining(self._y[K.TH:K.TH + 3]) <= STOP_TOLERANCE_RAD):
+                stop.latch()
+                self._hold_stopped()
+
+    def _advance_kernel(self, t_end):
         status = K.advance(self._P, self._y, self._ist, self._aux, self._inp, float(t_end),
                            self._ev_t, self._ev_kind, self._ev_leg, self._ev_n,
                            self._ev_counts, self._cyc, self._cyc_n, self._ws,
