@@ -327,6 +327,56 @@ def test_fake_joint_states_feed_the_speed_loop(make):
     np.testing.assert_allclose(h.node.controller.average_speed[0], 0.98 * w, rtol=1e-6)
 
 
+def test_angle_stop_goes_out_and_the_driver_holds_0v_once_it_sees_the_angle(make):
+    # The planner's OMEGA command carries an angle stop: every output carries it (the board
+    # applies it); once /joint_states shows the angle reached the driver holds 0 V as well,
+    # for as long as the commands carry that stop, and a new stop starts from 0 V, not
+    # from the running voltage.
+    h = make(command_timeout_s=5.0, ramp_rate_v_per_s=1000.0)
+    w = 800.0
+    state = {'t': 0.0, 'theta': 0.0, 'wall': time.monotonic(), 'stop': 30.0}
+
+    def send():   # motor F at a constant speed; the command stops it at 'stop' rad
+        now = time.monotonic()
+        state['t'] += now - state['wall']
+        state['theta'] += w * (now - state['wall'])
+        state['wall'] = now
+        h.joint_pub.publish(joint_state(state['t'], [0.0, 0.0, state['theta']],
+                                        [0.0, 0.0, w]))
+        msg = MotorCommand(mode=MotorCommand.OMEGA, value=[0.0, 0.0, w],
+                           stop_sense=MotorCommand.STOP_CCW, stop_motor=2,
+                           stop_angle=state['stop'])
+        h.command_pub.publish(msg)
+    assert h.spin_until(lambda: h.output()[2] > 0.1, every=send)
+    out = h.outputs[-1]
+    assert (out.stop_sense, out.stop_motor, out.stop_angle) == (1, 2, 30.0)
+    # the motor passes 30 rad after ~37 ms; the board would cut it there, and so does
+    # the driver once it sees it
+    assert h.spin_until(lambda: state['theta'] > 30.0 and h.output()[2] == 0.0, every=send)
+    h.spin_for(0.2, every=send)
+    assert h.output()[2] == 0.0 and h.outputs[-1].stop_angle == 30.0
+    assert h.node.controller.mode == 'idle'
+    h.node._publish_diagnostics()
+    assert h.spin_until(lambda: h.diagnostics and any(
+        kv.key == 'angle stop' and 'reached' in kv.value
+        for kv in h.diagnostics[-1].status[0].values))
+    # a new stop further on: the output starts again from 0 V at the ramp rate
+    state['stop'] = state['theta'] + 1000.0
+    n = len(h.outputs)
+    assert h.spin_until(lambda: h.output()[2] > 0.1, every=send)
+    ramp = [m.value[2] for m in h.outputs[n:]]
+    assert ramp[0] < 0.05          # 1000 V/s over one 2 ms period from 0 V
+    # bad stops are refused by field name; the last good command stays in force
+    rejected = h.node.rejected_count
+    for field, value in (('stop_sense', 2), ('stop_motor', 3), ('stop_angle', math.nan)):
+        bad = MotorCommand(mode=MotorCommand.OMEGA, value=[0.0, 0.0, w], stop_sense=1)
+        setattr(bad, field, value)
+        h.node.handle_motor_command(bad)
+        assert f"'{field}'" in h.node.last_rejection
+    assert h.node.rejected_count == rejected + 3
+    assert h.outputs[-1].stop_angle == state['stop']
+
+
 def test_bad_joint_states_are_ignored(make):
     h = make(command_timeout_s=5.0)
     h.command([800.0, 0.0, 0.0], mode=MotorCommand.OMEGA)

@@ -34,7 +34,14 @@ Topics (reliable, keep last 10, volatile, unless said otherwise):
   the angle-locked voltage that cancels Eq. 11's gravity torque (the motor
   board, or the simulator, applies V + sin_term sin(theta)); VOLTAGE commands
   pass their own ``sin_term`` / ``cos_term`` through, limited so that
-  |V| + hypot(sin_term, cos_term) <= ``voltage_limit``.
+  |V| + hypot(sin_term, cos_term) <= ``voltage_limit``.  The command's angle
+  stop (``stop_sense``, ``stop_motor``, ``stop_angle``; checked, refused by
+  field name) goes out with every output, for the board to apply
+  (:mod:`vibrobot_ros.control.angle_stop`); once the driver's own newest
+  /joint_states shows the angle reached it holds 0 V too (the controller
+  stopped: no wind-up, and no ramp down from the running voltage when the
+  stop is released), and commands that carry the same stop keep it there.
+  The watchdog clears the stop.
 - publishes ``/diagnostics`` (diagnostic_msgs/DiagnosticArray, status
   ``<node name>: motors``) at 1 Hz and at once (at most every 0.1 s) when a
   command is clamped or rejected or the watchdog stops the motors: level WARN
@@ -67,10 +74,11 @@ from vibrobot_interfaces.msg import MotorCommand
 
 from .common import (
     check_platform_update, declare_platform_parameters, DEFAULT_QOS, double_descriptor,
-    MOTOR_NAMES, run_until_signal, subnormal_reason, validate_angle_terms,
-    validate_motor_command,
+    MOTOR_NAMES, run_until_signal, subnormal_reason, validate_angle_stop,
+    validate_angle_terms, validate_motor_command,
 )
 from ..analysis.critical_speeds import RPM
+from ..control.angle_stop import AngleStop
 from ..control.motor_controller import ControllerConfig, MotorController
 
 __all__ = ['DriverNode', 'main']
@@ -178,6 +186,8 @@ class DriverNode(Node):
         self._clamps = 0
         self._watchdog_stops = 0
         self._watchdog_logged = False
+        self._stop = AngleStop()      # the angle stop of the active command
+        self._stops_latched = 0
         self._last_diag = -math.inf
         self._diag_due = False
 
@@ -351,9 +361,11 @@ class DriverNode(Node):
     def handle_motor_command(self, msg):
         """Validate a MotorCommand message and hand it to the controller."""
         ok, reason, values = validate_motor_command(msg)
-        sin_term = cos_term = None
+        sin_term = cos_term = stop = None
         if ok:
             ok, reason, sin_term, cos_term = validate_angle_terms(msg)
+        if ok:
+            ok, reason, stop = validate_angle_stop(msg)
         if ok:
             reason = subnormal_reason((('value', values), ('sin_term', sin_term),
                                        ('cos_term', cos_term)))
@@ -364,6 +376,11 @@ class DriverNode(Node):
             return
         mode = _MODES[int(msg.mode)]
         now = self._now()
+        if self._stop.set(stop):
+            # the stop this command carries was reached: 0 V, as the board holds them
+            self._controller.stop()
+            self._watchdog_logged = False
+            return
         try:
             if mode == 'voltage':
                 report = self._controller.command_voltage(values, t=now, sin_term=sin_term,
@@ -376,6 +393,14 @@ class DriverNode(Node):
         self._watchdog_logged = False
         if report.any_clamped:
             self._report_clamp(report)
+        if self._stop.armed and self._joint is not None and self._joint[2] is not None:
+            self._check_stop(self._joint[2])
+
+    def _check_stop(self, theta):
+        """Hold 0 V once the measured angles reached the angle stop (the board's latch)."""
+        if self._stop.update(theta):
+            self._controller.stop()
+            self._stops_latched += 1
 
     def _joint_bytes_callback(self, data):
         self._joint_bytes = (data, self._now())
@@ -436,6 +461,8 @@ class DriverNode(Node):
         joint = self._joint
         if joint is not None and now - joint[0] <= self._settings.feedback_timeout_s:
             _, sample_t, theta, omega = joint
+            if self._stop.armed and theta is not None:
+                self._check_stop(theta)
         try:
             volts = self._controller.update(now, theta, omega, measured_t=sample_t)
         except ValueError as exc:  # the clock went backwards (e.g. a simulation reset)
@@ -443,6 +470,7 @@ class DriverNode(Node):
             self._controller.reset()
             volts = np.zeros(3)
         if self._controller.watchdog_tripped and not self._watchdog_logged:
+            self._stop.clear()
             self._watchdog_logged = True
             self._watchdog_stops += 1
             self.get_logger().warning(
@@ -452,9 +480,19 @@ class DriverNode(Node):
         self._output.header.stamp = now_time.to_msg()  # the time the voltages are for
         self._output.value = volts
         self._output.sin_term, self._output.cos_term = self._controller.angle_terms
+        self._set_output_stop()
         self._output_pub.publish(self._output)
         if self._diag_due:
             self._maybe_publish_diagnostics()
+
+    def _set_output_stop(self):
+        """Copy the active command's angle stop into the output (the board applies it)."""
+        spec = self._stop.spec
+        if spec is None:
+            self._output.stop_sense = MotorCommand.STOP_NONE
+            self._output.stop_motor, self._output.stop_angle = 0, 0.0
+        else:
+            self._output.stop_sense, self._output.stop_motor, self._output.stop_angle = spec
 
     # -- diagnostics ------------------------------------------------------------------------
     def diagnostics_callback(self):
@@ -516,6 +554,8 @@ class DriverNode(Node):
             'phase errors [rad]': ', '.join(f'{v:.4f}' for v in c.phase_errors()),
             'synchronising': 'yes' if c.synchronising else 'no',
             'sync timeouts': str(c.sync_timeouts),
+            'angle stop': self._stop_text(),
+            'angle stops reached': str(self._stops_latched),
         }
         status = DiagnosticStatus(
             level=level, name=f'{self.get_name()}: motors', hardware_id='vibrobot',
@@ -525,9 +565,20 @@ class DriverNode(Node):
         msg.header.stamp = self.get_clock().now().to_msg()
         return msg
 
+    def _stop_text(self):
+        spec = self._stop.spec
+        if spec is None:
+            return 'none'
+        sense, motor, angle = spec
+        state = 'reached, motors held at 0 V' if self._stop.latched else 'armed'
+        return (f'motor {"DEF"[motor]} at {angle:.4f} rad '
+                f'({"counterclockwise" if sense > 0 else "clockwise"}): {state}')
+
     def stop_motors(self, wait_s=0.2):
         """Drop the command and publish 0 V once, waiting up to ``wait_s`` for the acks."""
         self._controller.stop()
+        self._stop.clear()
+        self._set_output_stop()
         self._output.header.stamp = self.get_clock().now().to_msg()
         self._output.value = np.zeros(3)
         self._output.sin_term = np.zeros(3)
