@@ -597,6 +597,46 @@ def test_synchronous_start_puts_the_masses_in_step_before_the_platform_moves(par
     assert locked_xy < 0.1 * free_xy
 
 
+def test_every_start_from_a_stop_synchronises_again(params):
+    # The same pattern after a stop (the motors land at any angle) synchronises again,
+    # each time the same way, however long ago the first start was: the planner predicts
+    # a block's spin-up from one such start (control/spin_up.py).  Before, the group
+    # stayed "synced" after a stop, and the sync timeout counted from the first start.
+    sim = PlatformSimulator(params)
+    sim.set_voltages((0.0, 0.0, 0.0))
+    ctrl = MotorController(params)
+    w = 0.97 * omega_tip(params.platform)
+    t, held = 0.0, []
+    for start in range(3):
+        sim.reset(phases=(0.3, 0.0, -0.2))     # out of step by 0.1 rad, each time
+        sim.set_voltages((0.0, 0.0, 0.0))
+        for k in range(50):                        # at rest, measured (as the driver is)
+            ctrl.update(t, sim.motor_angles, sim.motor_speeds)
+            sim.advance(2e-3)
+            t += 2e-3
+        sync_time = 0.0
+        for k in range(400):                       # 0.8 s at 500 Hz
+            if k % 10 == 0:
+                ctrl.command_omega((-w, 0.0, w), t=t)
+            volts = ctrl.update(t, sim.motor_angles, sim.motor_speeds)
+            sync_time += 2e-3 if ctrl.synchronising else 0.0
+            sim.set_voltages(volts, *ctrl.angle_terms)
+            sim.advance(2e-3)
+            t += 2e-3
+        held.append(sync_time)
+        assert abs(sim.motor_speeds[2]) == pytest.approx(w, rel=0.01)
+        for k in range(150):                       # a stop: 0 rad/s until the motors rest
+            if k % 10 == 0:
+                ctrl.command_omega((0.0, 0.0, 0.0), t=t)
+            sim.set_voltages(ctrl.update(t, sim.motor_angles, sim.motor_speeds))
+            sim.advance(2e-3)
+            t += 2e-3
+        t += 3.0 * ctrl.config.sync_timeout        # long idle: the timeout must not count it
+    assert all(0.05 < h < 0.5 for h in held), held
+    assert max(held) - min(held) < 0.05
+    assert ctrl.sync_timeouts == 0
+
+
 def test_phase_errors_follow_the_pattern_convention(params):
     ctrl = MotorController(params)
     ctrl.command_omega((-1000.0, 0.0, 1000.0), t=0.0)

@@ -639,6 +639,8 @@ class MotorController:
 
     def stop(self):
         """Drop the command: all outputs 0 V at once."""
+        self._synced = None   # stopped motors land at any angle: synchronise again
+        self._sync_start = None
         self._mode = 'idle'
         self._target = np.zeros(3)
         self._output = np.zeros(3)
@@ -656,6 +658,9 @@ class MotorController:
         else:  # a motor that changes sense (or stops) starts its integrator afresh
             flip = np.sign(report.applied) != np.sign(self._target)
             self._integral[flip] = 0.0
+        if not np.any(report.applied):
+            self._synced = None   # a stop: the motors land at any angle; synchronise again
+            self._sync_start = None
         self._mode = mode
         self._target = report.applied
         self._report = report
@@ -866,6 +871,7 @@ class MotorController:
                          np.round(errors, 3))
             self._sync_timeouts += 1
             self._synced = signature
+            self._sync_start = None
             return
         avg = self._averager.average
         running = self._target != 0.0
@@ -878,6 +884,7 @@ class MotorController:
             float(np.ptp(speeds)) <= 0.005 * float(np.max(speeds))
         if at_speed and steady and np.max(np.abs(errors)) <= self._config.sync_tolerance:
             self._synced = signature
+            self._sync_start = None
 
     def _phase_corrections(self):
         """
