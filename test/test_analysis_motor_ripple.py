@@ -14,7 +14,8 @@ import numpy as np
 import pytest
 
 from vibrobot_ros.analysis import omega_c, omega_tip, x_total
-from vibrobot_ros.analysis.motor_ripple import dc_step_ratio, DcStepModel, stop_tail
+from vibrobot_ros.analysis.motor_ripple import angle_stop_tail, best_stop_phase, dc_step_ratio, \
+    DcStepModel, stop_tail
 from vibrobot_ros.params import load_params
 from vibrobot_ros.physics.motor import gravity_compensation_voltage, voltage_for_speed
 
@@ -72,3 +73,25 @@ def test_stop_tail_with_the_angle_terms(params):
                      gravity_compensation=1.0)
     assert 1.5 * step < plain < 4.0 * step and 1.5 * step < comp < 4.0 * step
     assert comp == pytest.approx(plain, rel=0.2)
+
+
+@pytest.mark.parametrize('signs, kind, rpm', [(TRANSLATION, 'translation', 9800.0),
+                                              ((1.0, 1.0, 1.0), 'rotation', 9000.0)])
+def test_an_angle_stop_moves_the_platform_least_at_its_best_phase(params, signs, kind, rpm):
+    # A cut to 0 V at once brakes the motors hard (back-EMF); where the eccentric masses
+    # are then, the legs slip or not.  Near the best phase the tail is a fraction of a
+    # step, at the worst one many steps (measured with Table 1: 0-0.4 vs ~40 steps).
+    w = rpm * 2.0 * math.pi / 60.0
+    model = DcStepModel(params, gravity_compensation=1.0)
+    step = model.step(signs, kind, w)
+    phase, tail = best_stop_phase(params, signs, kind, w, gravity_compensation=1.0)
+    assert tail == pytest.approx(angle_stop_tail(params, signs, kind, w, phase,
+                                                 gravity_compensation=1.0))
+    assert 0.0 <= tail < 0.5 * step
+    worst = max(angle_stop_tail(params, signs, kind, w, phase + math.pi * k / 4.0,
+                                gravity_compensation=1.0) for k in range(1, 8))
+    assert worst > 5.0 * step
+    # a little off the phase (the partner motors' phase error) is still a small tail
+    for off in (-0.2, 0.2):
+        assert angle_stop_tail(params, signs, kind, w, phase + off,
+                               gravity_compensation=1.0) < 1.5 * step

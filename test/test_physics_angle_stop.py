@@ -56,7 +56,7 @@ def test_latch_holds_for_the_same_stop_and_releases_for_another():
 
 # -- the core ---------------------------------------------------------------------------------
 def _running(params, volts=(-1.3, 0.0, 1.3)):
-    """A simulator with the translation pair D, F at speed (voltage drive, compensated)."""
+    """Return a simulator with the translation pair D, F at speed (voltage, compensated)."""
     sim = PlatformSimulator(params)
     vg = gravity_compensation_voltage(params)
     terms = [vg if v else 0.0 for v in volts]

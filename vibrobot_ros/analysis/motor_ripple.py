@@ -35,7 +35,8 @@ from .cycle import solve_cycle
 from ..physics.motor import gravity_compensation_voltage, voltage_for_speed
 from ..physics.simulation import PlatformSimulator
 
-__all__ = ['DRIVER_VOLTAGE_LIMIT', 'DcStepModel', 'dc_step_ratio', 'stop_tail']
+__all__ = ['angle_stop_tail', 'best_stop_phase', 'DRIVER_VOLTAGE_LIMIT', 'DcStepModel',
+           'dc_step_ratio', 'stop_tail']
 
 _TWO_PI = 2.0 * math.pi
 #: The driver's default voltage limit [V]: the 1.5 V single-cell battery (Sec. 10).
@@ -174,3 +175,57 @@ def stop_tail(params, signs, kind, omega, ramp_rate, latency, settle_revolutions
     if kind == 'translation':
         return math.hypot(pose1[0] - pose0[0], pose1[1] - pose0[1])
     return abs(pose1[2] - pose0[2])
+
+
+def angle_stop_tail(params, signs, kind, omega, stop_phase=0.0, settle_revolutions=60,
+                    gravity_compensation=0.0, voltage_limit=DRIVER_VOLTAGE_LIMIT):
+    """
+    Motion [m or rad] after an angle stop at ``stop_phase``, DC motors at steady ``omega``.
+
+    As :func:`stop_tail`, but the motors are cut to 0 V at once (MotorCommand's
+    angle stop, :mod:`vibrobot_ros.control.angle_stop`) when the reference
+    motor (the first that runs) reaches ``stop_phase`` [rad] mod 2 pi in its
+    sense of rotation.  The motion after such a cut depends on the phase: with
+    Table 1 it is 0-0.4 steps near phase 0 (eccentric masses at their lowest
+    point, the legs pressed hardest) and up to ~40 steps elsewhere, where the
+    braking torque makes the legs slip.
+    """
+    signs = np.asarray(signs, dtype=float)
+    sim = PlatformSimulator(params)
+    _drive(sim, params, signs, omega, gravity_compensation, voltage_limit)
+    ref = int(np.flatnonzero(signs)[0])
+    sense = int(np.sign(signs[ref]))
+    sim.set_reference_motor(ref)
+    sim.advance(settle_revolutions * _TWO_PI / omega)
+    ahead = sense * sim.motor_angles[ref] + _TWO_PI    # at least a revolution ahead
+    target = ahead + (stop_phase - ahead) % _TWO_PI
+    sim.set_angle_stop(sense, ref, sense * target)
+    sim.advance(4.0 * _TWO_PI / omega)
+    _, pose0 = sim.angle_stop_latch
+    for _ in range(40):   # at most 2 s
+        sim.advance(0.05)
+        if np.all(sim.motor_speeds == 0.0):
+            break
+    pose1 = sim.pose
+    if kind == 'translation':
+        return math.hypot(pose1[0] - pose0[0], pose1[1] - pose0[1])
+    return abs(pose1[2] - pose0[2])
+
+
+def best_stop_phase(params, signs, kind, omega, phases=16, gravity_compensation=0.0,
+                    voltage_limit=DRIVER_VOLTAGE_LIMIT):
+    """
+    Return ``(phase, tail)``: the stop phase [rad] whose cut moves the platform least.
+
+    :func:`angle_stop_tail` at ``phases`` phases over a revolution; the phase
+    chosen has the smallest largest tail of itself and its two neighbours (a
+    cut a little off the phase, the partner motors' phase error, moves the
+    platform little too); ``tail`` [m or rad] is its own.
+    """
+    grid = [-math.pi + _TWO_PI * k / phases for k in range(phases)]
+    tails = [angle_stop_tail(params, signs, kind, omega, ph,
+                             gravity_compensation=gravity_compensation,
+                             voltage_limit=voltage_limit) for ph in grid]
+    worst = [max(tails[k - 1], tails[k], tails[(k + 1) % phases]) for k in range(phases)]
+    k = int(np.argmin(worst))
+    return grid[k], tails[k]

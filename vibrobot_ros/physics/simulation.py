@@ -168,6 +168,7 @@ class PlatformSimulator:
         self._ev_read = 0
         self._cyc_n = np.zeros(1, dtype=np.int64)
         self._angle_stop = AngleStop()
+        self._latch_record = None
         self._update_scale()
 
     @property
@@ -322,8 +323,11 @@ class PlatformSimulator:
             raise ValueError(reason)
         was = self._angle_stop.latched
         self._angle_stop.set(spec)
+        if not self._angle_stop.latched:
+            self._latch_record = None
         if not was and self._angle_stop.update(self._y[K.TH:K.TH + 3]):
             self._hold_stopped()
+            self._latch_record = (self.t, self.pose)
 
     @property
     def angle_stop(self):
@@ -334,6 +338,11 @@ class PlatformSimulator:
     def angle_stop_latched(self):
         """True while the angle stop holds the motors at 0."""
         return self._angle_stop.latched
+
+    @property
+    def angle_stop_latch(self):
+        """``(t, pose)`` when the angle stop latched, or None (not latched)."""
+        return self._latch_record
 
     def _hold_stopped(self):
         if self.input_mode == 'voltage':
@@ -373,6 +382,7 @@ class PlatformSimulator:
             if stop.armed and (stop.remaining(self._y[K.TH:K.TH + 3]) <= STOP_TOLERANCE_RAD):
                 stop.latch()
                 self._hold_stopped()
+                self._latch_record = (self.t, self.pose)
 
     def _advance_kernel(self, t_end):
         status = K.advance(self._P, self._y, self._ist, self._aux, self._inp, float(t_end),
