@@ -241,3 +241,157 @@ def test_the_tail_is_asked_at_the_measured_speed():
     big = _step_of(_Primitive('translation'), 1.02 * W)
     assert big > 1.1 * STEP
     assert ex.status().cycles_done <= math.ceil(30 * STEP / big) + 1
+
+
+# -- angle stops ---------------------------------------------------------------------------
+class _BoardMotors(_Motors):
+    """Motors behind a board that applies MotorCommand's angle stop; commands arrive late."""
+
+    def __init__(self, latency_s=0.0, **kwargs):
+        super().__init__(**kwargs)
+        self.queue = []          # (due time, command, stop)
+        self.latency_s = latency_s
+        self.spec, self.latched, self.cut_at = None, False, None
+
+    def send(self, command, stop):
+        self.queue.append((self.t + self.latency_s, np.asarray(command, dtype=float), stop))
+
+    def step(self, _command=None):
+        command = None
+        while self.queue and self.queue[0][0] <= self.t + 1e-12:
+            _, command, stop = self.queue.pop(0)
+            if stop != self.spec:
+                self.spec, self.latched = stop, False
+            self.applied = command
+        command = getattr(self, 'applied', np.zeros(3))
+        if self.spec is not None and not self.latched:
+            sense, motor, angle = self.spec
+            if sense * (self.theta[motor] - angle) >= 0.0:
+                self.latched, self.cut_at = True, self.theta.copy()
+        return super().step(np.zeros(3) if self.latched else command)
+
+
+def _run_board(executor, motors, limit_s=5.0):
+    specs = []
+    while executor.active and motors.t < limit_s:
+        motors.send(executor.command(), executor.stop_spec())
+        specs.append((motors.t, executor.stop_spec(), motors.theta.copy()))
+        executor.update(*motors.step())
+    return specs
+
+
+@pytest.mark.parametrize('phase', [0.0, -0.4, 2.0])
+def test_an_angle_stop_ends_the_block_at_its_phase_and_length(phase):
+    ex = StepExecutor(_step_of, STOP, angle_stops=True, stop_phase=phase)
+    ex.start([_Block((-W, 0.0, W), 50, STEP)])
+    motors = _BoardMotors()
+    _run_board(ex, motors)
+    assert ex.done and motors.latched
+    sense, motor, angle = motors.spec
+    assert (sense, motor) == (-1, 0)      # motor D, clockwise: the block's reference
+    # cut at the phase (D's angle in its sense, mod 2 pi) ...
+    assert math.remainder(sense * motors.cut_at[0] - phase, 2 * math.pi) == pytest.approx(
+        0.0, abs=W * 1e-3)
+    # ... nearest to where the 50 steps are done: within half a revolution
+    assert abs(sense * motors.cut_at[0]) / (2 * math.pi) == pytest.approx(50.0, abs=0.5 + 0.2)
+
+
+def test_late_commands_do_not_move_an_angle_stop():
+    # 120 ms of command latency (20 revolutions at 10,218 rpm): the zero command ends a
+    # block that many revolutions late, the angle stop not at all.
+    def run(angle_stops):
+        ex = StepExecutor(_step_of, STOP, angle_stops=angle_stops)
+        ex.start([_Block((-W, 0.0, W), 60, STEP)])
+        motors = _BoardMotors(latency_s=0.12)
+        _run_board(ex, motors)
+        assert ex.done
+        return abs(motors.theta[2]) / (2 * math.pi)
+    prompt, late = run(True), run(False)
+    assert prompt == pytest.approx(60.0, abs=0.7)
+    assert late > prompt + 15.0
+
+
+def test_a_stop_angle_close_ahead_does_not_move_and_is_held_until_the_motors_stop():
+    # A lagging motor (spin-up): the estimate moves while the stop is far ahead, never
+    # within stop_guard_s of running (a change must reach the motors first).
+    guard = 0.05
+    asked = []
+    ex = StepExecutor(_step_of, STOP, angle_stops=True, stop_guard_s=guard,
+                      tail_of=lambda b, w, angle_stop=False: asked.append(angle_stop) or 0.0)
+    ex.start([_Block((-W, 0.0, W), 80, STEP)])
+    motors = _BoardMotors(tau=0.03)
+    specs = _run_board(ex, motors)
+    assert ex.done and motors.latched and True in asked   # (before the angles are known
+    # to be unwrapped, after a revolution, the zero-command rule asks without angle_stop)
+    angles = [(t, spec[2], theta[0]) for t, spec, theta in specs if spec is not None]
+    assert len({a for _, a, _ in angles}) > 1     # it moved during the spin-up ...
+    final = angles[-1][1]
+    near = [(t, a) for t, a, th in angles if abs(final - th) < guard * W]
+    assert near and all(a == final for _, a in near)   # ... not once close
+    # held after the cut until the motors stopped, then no stop
+    after = [spec for t, spec, theta in specs if t > near[-1][0]]
+    assert all(spec is None or spec[2] == final for spec in after)
+    assert ex.stop_spec() is None
+
+
+def test_wrapped_angles_have_no_angle_stop():
+    ex = StepExecutor(_step_of, STOP, angle_stops=True)
+    ex.start([_Block((-W, 0.0, W), 30, STEP)])
+    motors = _BoardMotors(wrap=True)
+    specs = _run_board(ex, motors)
+    assert ex.done and all(spec is None for _, spec, _ in specs)
+    assert 29.0 <= abs(motors.theta[2]) / (2 * math.pi) <= 31.5
+
+
+def test_a_pattern_change_arms_the_next_block_afresh():
+    blocks = [_Block((-W, 0.0, W), 20, STEP, 0),
+              _Block((W, W, W), 10, solve_cycle(PLATFORM, 9740 * RPM, 'rotation').total, 1,
+                     _Primitive('rotation', (1.0, 1.0, 1.0)))]
+    ex = StepExecutor(_step_of, STOP, angle_stops=True)
+    ex.start(blocks)
+    motors = _BoardMotors(tau=0.005)
+    specs = _run_board(ex, motors)
+    assert ex.done
+    refs = [spec[:2] for _, spec, _ in specs if spec is not None]
+    assert refs[0] == (-1, 0) and refs[-1] == (1, 0)   # D clockwise, then D counterclockwise
+
+
+def test_revolutions_in_a_long_gap_get_the_speeds_the_samples_imply():
+    # A starved node sees the motors every 0.3 s through the spin-up: each revolution
+    # in such a gap gets its time from a first-order approach between the sampled speeds
+    # that turns the sampled angle, not from the gap's mean speed (in the steep step
+    # function that counts far too little: nothing at all here, the motors being below
+    # omega_c on average over each gap).
+    def counted(every):
+        ex = StepExecutor(_step_of, STOP)
+        ex.start([_Block((-W, 0.0, W), 400, STEP)])
+        motors = _Motors(tau=0.15)
+        for k in range(1, 601):          # 0.6 s at 1 ms; both see the samples 1 and 600
+            sample = motors.step(ex.command())
+            if k % every == 0 or k == 1:
+                ex.update(*sample)
+        return ex.status().cycles_done, ex._length_done
+    revs_fine, length_fine = counted(1)
+    revs_gap, length_gap = counted(300)
+    assert revs_gap == pytest.approx(revs_fine, abs=1)
+    assert length_fine > 5 * STEP
+    assert length_gap == pytest.approx(length_fine, rel=0.02)
+
+
+def test_a_spin_up_profile_moves_the_stop_by_its_excess():
+    # The profile says the count of a block from rest runs 3 steps ahead of the
+    # platform (the spin-up's creep): the stop comes 3 revolutions later.
+    from vibrobot_ros.control.spin_up import SpinUpProfile
+    profile = SpinUpProfile(counted=np.full(10, STEP), moved=np.r_[np.full(7, STEP),
+                                                                   np.zeros(3)],
+                            speeds=np.full(10, W))
+    cuts = []
+    for profile_of in (None, lambda block: profile):
+        ex = StepExecutor(_step_of, STOP, angle_stops=True, profile_of=profile_of)
+        ex.start([_Block((-W, 0.0, W), 60, STEP)])
+        motors = _BoardMotors()
+        _run_board(ex, motors)
+        assert ex.done and motors.latched
+        cuts.append(abs(motors.cut_at[0]) / (2 * math.pi))
+    assert profile.excess == pytest.approx(3 * STEP)
+    assert cuts[1] - cuts[0] == pytest.approx(3.0, abs=0.2)   # 1 ms plant steps: 0.17 rev
