@@ -73,7 +73,9 @@ from .common import check_platform_update, declare_platform_parameters, DEFAULT_
     double_descriptor, MOTOR_NAMES, run_until_signal
 from ..analysis.critical_speeds import omega_sl, RPM
 from ..analysis.cycle import solve_cycle
-from ..analysis.motor_ripple import DcStepModel, stop_tail
+from ..analysis.motor_ripple import best_stop_phase, DcStepModel, stop_tail
+from ..control.motor_controller import ControllerConfig
+from ..control.spin_up import spin_up_profile
 from ..control.step_executor import StepExecutor
 from ..planning import correction_segment, plan_path, plan_step_command, pose_error, Segment
 
@@ -103,6 +105,10 @@ JOINT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=2,
 #: A job whose motors turned this many times the planned cycles (plus a margin for
 #: transients) without reaching the target is stopped: something is wrong.
 RUNAWAY_FACTOR, RUNAWAY_MARGIN = 3, 100
+
+#: An angle stop is moved only while the old and the new angle are both more than this
+#: much running time ahead [s]: the change must reach the motors before they get there.
+STOP_GUARD_S = 0.1
 
 #: Largest command latency the stop estimate learns [s].
 MAX_LATENCY_S = 0.2
@@ -205,8 +211,13 @@ class PlannerNode(Node):
         self._tail_memo = (None, 0.0)   # the last _tail_of: ((key, omega, latency), tail)
         self._latency = self._settings['command_latency_s']   # learned from the stops [s]
         self._latencies = collections.deque([self._latency], maxlen=LATENCY_STOPS)
-        self._executor = StepExecutor(self._step_of, stop_speed, tail_of=self._tail_of,
-                                      on_tail=self._learn_tail)
+        self._cut_models = {}     # (primitive, speed) -> (stop phase, tail of the cut [steps])
+        self._spin_ups = {}       # (primitive, speed) -> counted steps per revolution from rest
+        self._executor = StepExecutor(
+            self._step_of, stop_speed, tail_of=self._tail_of, on_tail=self._learn_tail,
+            angle_stops=self.get_parameter('angle_stops').value,
+            stop_phase=self._stop_phase_of, stop_guard_s=STOP_GUARD_S,
+            profile_of=self._spin_up_of)
         self._job = None
         self._odom_raw = None         # newest /odom, serialized (decoded when needed)
         self._odom_pose = None        # (x, y, psi) of the newest valid one decoded
@@ -276,6 +287,13 @@ class PlannerNode(Node):
         self.declare_parameter('driver_voltage_limit', 1.5, double_descriptor(
             "the driver's voltage_limit [V] (what it leaves for the angle-locked term)",
             0.0, 3.0))
+        self.declare_parameter('angle_stops', True, ParameterDescriptor(
+            description='end each block that ends in a stop at a motor angle, sent with the '
+                        'commands (MotorCommand angle stop) for the motors to apply, at the '
+                        'phase where the cut moves the platform least, so that a late zero '
+                        'command adds no steps; needs unwrapped /joint_states angles (else '
+                        'zero commands, as with false) (read at start-up)',
+            type=ParameterType.PARAMETER_BOOL, read_only=True))
         self.declare_parameter('pose_corrections', 0, ParameterDescriptor(
             description='correction passes per /follow_path segment from the measured pose '
                         '(/odom): after a segment the planner steps the remaining error '
@@ -322,6 +340,8 @@ class PlannerNode(Node):
             self._dc_model = self._new_dc_model(params, settings)
         if params is not self._params or changes:
             self._spin_down_steps = {}
+            self._cut_models = {}
+            self._spin_ups = {}
             self._tail_memo = (None, 0.0)
         if 'command_latency_s' in changes:
             self._latency = settings['command_latency_s']
@@ -343,9 +363,51 @@ class PlannerNode(Node):
             return self._dc_model.step(primitive.signs, primitive.kind, omega)
         return abs(solve_cycle(self._params.platform, omega, primitive.kind).total)
 
-    def _tail_of(self, block, omega=None):
+    def _cut_model(self, block):
+        """Return (stop phase [rad], tail [steps]) of an angle stop of ``block``."""
+        key = (block.primitive.name, round(block.omega, -1))
+        if key not in self._cut_models:
+            if self._settings['motor_model'] == 'dc':
+                phase, tail = best_stop_phase(
+                    self._params, block.primitive.signs, block.primitive.kind, block.omega,
+                    gravity_compensation=self._settings['driver_gravity_compensation'],
+                    voltage_limit=self._settings['driver_voltage_limit'])
+                steps = tail / max(self._step_of(block.primitive, block.omega), 1e-300)
+            else:   # ideal speed sources stop at once, wherever
+                phase, steps = 0.0, 0.0
+            self._cut_models[key] = (phase, steps)
+            self.get_logger().debug(
+                f'angle stops of {block.primitive.name} at {block.omega / RPM:.0f} rpm: '
+                f'phase {phase:.3f} rad, {steps:.2f} steps after the cut')
+        return self._cut_models[key]
+
+    def _spin_up_of(self, block):
+        """Return the :class:`SpinUpProfile` of ``block`` from rest, through the driver's loop."""
+        if self._settings['motor_model'] != 'dc':
+            return None     # ideal speed sources: no spin-up
+        key = (block.primitive.name, round(block.omega, -1))
+        if key not in self._spin_ups:
+            s = self._settings
+            config = ControllerConfig(ramp_rate=s['driver_ramp_rate_v_per_s'],
+                                      gravity_compensation=s['driver_gravity_compensation'],
+                                      voltage_limit=s['driver_voltage_limit'])
+            self._spin_ups[key] = spin_up_profile(
+                self._params, block.motor_omegas,
+                lambda w: self._step_at(block, w), block.primitive.kind, config)
+        return self._spin_ups[key]
+
+    def _stop_phase_of(self, block):
+        """Phase of the reference motor where the angle stop of ``block`` cuts [rad]."""
+        return self._cut_model(block)[0]
+
+    def _tail_of(self, block, omega=None, angle_stop=False):
         """
         Motion expected after the zero command that ends ``block`` [m or rad].
+
+        With ``angle_stop``: after the angle stop instead, which cuts the
+        motors to 0 V at once at the block's stop phase
+        (:func:`~vibrobot_ros.analysis.motor_ripple.best_stop_phase`; no
+        latency: the motors apply it themselves).
 
         ``omega``: the motors' speed when the command goes out (default: the
         block's).  Two parts, in steps of the model at that speed: the
@@ -357,6 +419,9 @@ class PlannerNode(Node):
         primitives.  A short block may stop before the speed loop settled, off
         its planned speed, where the step (steep in the speed) differs.
         """
+        if angle_stop:
+            w = block.omega if omega is None else abs(float(omega))
+            return self._cut_model(block)[1] * self._step_at(block, w)
         key = (block.primitive.name, round(block.omega, -1))
         if key not in self._spin_down_steps:
             if self._settings['motor_model'] == 'dc':
@@ -447,9 +512,11 @@ class PlannerNode(Node):
         if t == 0.0:
             t = self.get_clock().now().nanoseconds * 1e-9
         before = self._executor.command()
+        stop = self._executor.stop_spec()
         self._executor.update(t, theta, omega)
-        if self._publishing and np.any(self._executor.command() != before):
-            self._publish_command()   # a block ended: do not wait for the next tick
+        if self._publishing and (np.any(self._executor.command() != before)
+                                 or self._executor.stop_spec() != stop):
+            self._publish_command()   # a block ended or its stop moved: do not wait
 
     def step_command_callback(self, msg):
         """Run ``cycles`` cycles of one per-cycle step, or stop for ``cycles`` = 0."""
@@ -541,6 +608,9 @@ class PlannerNode(Node):
             if self._settings['motor_model'] == 'dc':
                 self._dc_model.ratio(block.primitive.signs, block.primitive.kind, block.omega)
             self._tail_of(block)
+            if self.get_parameter('angle_stops').value:
+                self._cut_model(block)
+                self._spin_up_of(block)
 
     def _prepare_reverse(self, segments):
         """Build the tables of the reverse primitives too: corrections may go back."""
@@ -697,6 +767,12 @@ class PlannerNode(Node):
     def _publish_command(self):
         self._command.header.stamp = self.get_clock().now().to_msg()
         self._command.value = self._executor.command()
+        stop = self._executor.stop_spec()
+        if stop is None:
+            self._command.stop_sense, self._command.stop_motor = MotorCommand.STOP_NONE, 0
+            self._command.stop_angle = 0.0
+        else:
+            self._command.stop_sense, self._command.stop_motor, self._command.stop_angle = stop
         self._command_pub.publish(self._command)
 
     def _finish(self, job, outcome, message):
@@ -749,6 +825,7 @@ class PlannerNode(Node):
         """Command zero speed once (on shutdown)."""
         self._command.header.stamp = self.get_clock().now().to_msg()
         self._command.value = np.zeros(3)
+        self._command.stop_sense = MotorCommand.STOP_NONE
         self._command_pub.publish(self._command)
 
 
