@@ -23,6 +23,12 @@ bridge's ``port`` names the symlink, so a restarted emulator (a new
   says the terms are applied; a board emulating version 1 gets the plain
   voltages, and the bridge says once in its log and on /diagnostics that the
   terms are not supported;
+- an angle stop on such commands (repeated every few ms, as the driver repeats
+  them), sensed angles and estimated ones: the bridge refuses bad stop fields
+  by name, drives every motor at 0 V from the first report past the stop
+  angle (the motors brake, coast down and stay at rest while the same stop
+  repeats; /diagnostics says reached), and a command without the stop spins
+  them up again;
 - the simulator and the bridge publish and subscribe the same topics with the
   same types on the motor/pose side (simulator-only: /leg_forces, /clock;
   bridge-only: the pose sensor's topic it subscribes);
@@ -76,7 +82,8 @@ class Client(SystemClient):
     Sends /motor_command and a pose; records /joint_states, /diagnostics, /odom, /tf.
 
     With ``direct`` set, ``command`` = (values, sin_term, cos_term) goes straight to the
-    bridge on /motors/voltage_command (mode VOLTAGE), in place of the driver.
+    bridge on /motors/voltage_command (mode VOLTAGE), in place of the driver, with the
+    angle stop ``stop`` = (sense, motor, angle) unless that is None.
     """
 
     def __init__(self):
@@ -85,6 +92,7 @@ class Client(SystemClient):
         self.voltage_pub = self.node.create_publisher(
             MotorCommand, hardware_bridge.TOPIC_COMMAND, DEFAULT_QOS)
         self.direct = False
+        self.stop = None
         self.pose_pub = self.node.create_publisher(PoseStamped, '/pose_sensor/pose',
                                                    DEFAULT_QOS)
         self.joints, self.diag, self.tf = [], [], []
@@ -111,6 +119,10 @@ class Client(SystemClient):
             msg.value = [float(v) for v in values]
             msg.sin_term = [float(v) for v in sin_term]
             msg.cos_term = [float(v) for v in cos_term]
+            if self.stop is not None:
+                sense, motor, angle = self.stop
+                msg.stop_sense, msg.stop_motor, msg.stop_angle = int(sense), int(motor), \
+                    float(angle)
             self.voltage_pub.publish(msg)
             return
         mode, values = self.command
@@ -525,7 +537,7 @@ def _start_direct(rig, *emulator_options, bridge_params=(), **expect):
     for name in ('driver', 'bridge', 'emulator'):
         if name in rig.procs:
             stop_process(rig.procs[name])
-    client.direct, client.command = False, None
+    client.direct, client.command, client.stop = False, None, None
     client.wait(0.3)               # what the stopped bridge still had on the way
     rig.start_emulator(*emulator_options)
     rig.start_bridge(*bridge_params)
@@ -614,6 +626,227 @@ def test_a_version_1_board_gets_the_plain_voltages(rig):
     assert 'rejected' not in emulator_log[emulator_log.rindex('host connected'):]
 
 
+# -- angle stop (the bridge applies it: the protocol carries no stop) --------------------------
+
+V_STOP = 1.0        # V: ~350 rad/s, 0.7 rad (0.11 revolution) per 2 ms report
+# all three gravity-compensated (steady speeds), E in the other sense
+STOP_COMMAND = ((V_STOP, -V_STOP, V_STOP), (S_GRAVITY,) * 3, (0.0, 0.0, 0.0))
+STOP_MOTOR, STOP_SENSE = 1, MotorCommand.STOP_CW      # E, which turns clockwise
+# ~0.36 s at the speed: the first command with the stop arrives long before the motor
+# gets there, even on a loaded machine
+STOP_AHEAD = 2.0 * math.pi * 20.0
+COMMAND_REPEAT_S = 0.003        # the driver repeats its output every 2 ms
+STILL_RAD_S = 0.5               # a motor at rest (stuck in its Coulomb friction: 0 exactly)
+STOP_ATTEMPTS = 6       # a run with a late process is measured again
+
+
+def _rows(client, start, stop=None):
+    """/joint_states rows ``start:stop``: stamp, positions (3), speeds (3), efforts (3)."""
+    return np.array([r[1:] for r in client.joints[start:stop]])
+
+
+def _wait_rows(client, start, accept, duration, timeout=TIMEOUT):
+    """
+    Spin until ``accept(row)`` held for every row of the last ``duration`` s of stamps.
+
+    Only rows from index ``start`` on count (each checked once).  Returns the index of
+    the first row of that run, or None after ``timeout``.
+    """
+    run = {'next': start, 'first': None}
+
+    def done():
+        rows = client.joints
+        while run['next'] < len(rows):
+            if not accept(rows[run['next']][1:]):
+                run['first'] = None
+            elif run['first'] is None:
+                run['first'] = run['next']
+            run['next'] += 1
+        first = run['first']
+        return first is not None and rows[-1][1] - rows[first][1] >= duration
+    return run['first'] if client.spin_until(done, timeout) else None
+
+
+def _running_at(expected):
+    """Return ``accept(row)``: every motor within 3 % of its ``expected`` speed."""
+    return lambda row: bool(np.all(np.abs(np.asarray(row[4:7]) - expected)
+                                   <= 0.03 * np.abs(expected)))
+
+
+def _still(row):
+    return bool(np.all(np.abs(np.asarray(row[4:7])) <= STILL_RAD_S))
+
+
+def _stop_run(rig, expected):
+    """
+    From the motors running on STOP_COMMAND, set a stop STOP_AHEAD on; wait for them at rest.
+
+    Unless a process of the chain visibly stalled (a watchdog or a timeout may then have
+    cut the drive), checks what holds however late a process is: the motors run until
+    the board gets 0 V, which every motor gets at the same report (the first report with
+    braking current), never before motor E passed the stop angle; from there they slow
+    down monotonically to rest.  Returns ``(on_time, stop, rest, details)``: on_time when
+    the last report at full drive is the first past the stop angle (0 V within one report
+    period of motion; the reports around it received; then the motors come to rest
+    within a revolution of the stop angle), the stop angle, the index of the first row at
+    rest, and what was measured.
+    """
+    client = rig.client
+    client.stop = None
+    running = _running_at(expected)
+    assert _wait_rows(client, len(client.joints), running, 0.3) is not None, \
+        (client.joints[-1:], rig.log('bridge')[-3000:])
+    counts = {(name, sign): rig.log(name).count(sign) for name, sign in STALL_SIGNS}
+    start = len(client.joints)
+    # ahead of where E is now (the newest report taken may be a little old)
+    _, stamp, *positions = client.joints[-1][:5]
+    now = client.node.get_clock().now().nanoseconds * 1e-9
+    stop = (positions[STOP_MOTOR] + expected[STOP_MOTOR] * max(now - stamp, 0.0)
+            + STOP_SENSE * STOP_AHEAD)
+    client.stop = (STOP_SENSE, STOP_MOTOR, stop)
+    rest = _wait_rows(client, start, _still, 0.3)
+    assert rest is not None, (client.joints[-1:], rig.log('bridge')[-3000:])
+    rows = _rows(client, start, rest + 1)
+    stalls = _stalls(rig, counts, rows, feedback=False)
+    if stalls:
+        return False, stop, rest, {'stalls': stalls}
+    senses = np.sign(STOP_COMMAND[0])
+    braking = senses * rows[:, 7:10] < 0.0       # 0 V applied: the back-EMF current
+    assert np.all(braking.any(axis=0)), rows[-5:]
+    first = braking.argmax(axis=0)
+    assert first[0] == first[1] == first[2] > 0, first      # every motor at once
+    f = int(first[0])
+    past = STOP_SENSE * (rows[:, 1 + STOP_MOTOR] - stop)   # >= 0: the stop angle reached
+    assert past[f] > 0.0, (past[f - 3:f + 2], stop)          # never before the angle
+    assert np.all(np.abs(rows[:f, 4:7]) > 0.5 * np.abs(expected)), rows[:f][-3:]   # driven
+    speeds = np.abs(rows[f - 1:, 4:7])      # (an estimate shows the 0 V one report later)
+    assert np.all(np.diff(speeds[1:], axis=0) <= 1e-6), speeds   # braking down to rest
+    period = float(np.median(np.diff(rows[:, 0])))
+    gaps = np.diff(rows[max(f - 2, 0):f + 1, 0])
+    received = f >= 2 and bool(np.all(gaps < 1.5 * period))
+    if received:                    # the reports around the 0 V: none before the angle
+        assert past[f - 1] >= 0.0, (past[f - 3:f + 2], stop)
+    on_time = received and past[f - 2] < 0.0
+    if on_time and np.all(np.diff(rows[f - 2:, 0]) < 1.5 * period):
+        # coasted to rest just past the angle (~1.5 rad; an estimate drives on at the
+        # reported voltage up to the next report the bridge takes, hence every report)
+        assert 0.0 < past[-1] < 2.0 * math.pi, past[-1]
+    details = {'past the stop at the last full drive [rad]': float(past[f - 1]),
+               'motion per report [rad]': float(abs(speeds[0, STOP_MOTOR]) * period),
+               'reports received': received, 'at rest past the stop [rad]': float(past[-1])}
+    return on_time, stop, rest, details
+
+
+@pytest.mark.parametrize('speed_source', ['sensed', 'model'])
+def test_angle_stop_holds_the_motors_at_0v_until_released(rig, speed_source):
+    # The bridge applies MotorCommand's angle stop at each STATE report, to the angles it
+    # publishes (sensed by the board, or the Eq. 11 estimate): 0 V on every motor from the
+    # first report past the angle, for as long as the commands carry that stop.
+    client = rig.client
+    if speed_source == 'sensed':
+        _start_direct(rig, protocol_version='2', speed_source='sensed')
+    else:
+        _start_direct(rig, bridge_params=('-p', 'speed_source:=model'),
+                      speed_source='estimated')
+    expected = np.sign(STOP_COMMAND[0]) * steady_state_speed(PARAMS.motor, V_STOP)
+    running = _running_at(expected)
+
+    def repeat():
+        if client.command is not None:
+            client.send_command()
+    timer = client.node.create_timer(COMMAND_REPEAT_S, repeat)
+    try:
+        client.direct, client.command, client.stop = True, STOP_COMMAND, None
+        assert _wait_rows(client, len(client.joints), running, 0.3) is not None, \
+            (client.joints[-1:], rig.log('bridge')[-3000:])
+
+        # a stop far ahead is armed, and the motors run on; bad stops are refused by
+        # field name, and the stop in force stays
+        far = client.joints[-1][2 + STOP_MOTOR] + STOP_SENSE * 1e6
+        client.stop = (STOP_SENSE, STOP_MOTOR, far)
+        target = f'motor E at {far:.4f} rad (clockwise)'
+        ok, (level, message, values) = client.wait_diag(
+            lambda level, msg, v: v['angle stop'] == 'armed'
+            and v['angle stop target'] == target)
+        assert ok, (client.diag[-1:], rig.log('bridge')[-3000:])
+        rejected = int(values['rejected commands'])
+        bad, refusals = [], []
+        for field, value in (('stop_sense', 2), ('stop_motor', 3), ('stop_angle', math.nan)):
+            msg = MotorCommand(mode=MotorCommand.VOLTAGE, value=list(STOP_COMMAND[0]),
+                               stop_sense=STOP_SENSE, stop_motor=STOP_MOTOR)
+            setattr(msg, field, value)
+            bad.append(msg)
+            refusals.append(f'rejected MotorCommand on {hardware_bridge.TOPIC_COMMAND}: '
+                            f"field '{field}'")
+        log_start = len(rig.log('bridge'))
+        checked = [0.0]
+
+        def refused():      # each field named in the bridge's log (looked at every 0.2 s)
+            if time.monotonic() - checked[0] < 0.2:
+                return False
+            checked[0] = time.monotonic()
+            log = rig.log('bridge')[log_start:]
+            return all(text in log for text in refusals)
+        # sent again every 50 ms until refused: among the many good commands a loaded
+        # bridge's subscription queue (keep last 10) may drop some
+        bad_timer = client.node.create_timer(
+            0.05, lambda: [client.voltage_pub.publish(msg) for msg in bad])
+        try:
+            assert client.spin_until(refused, TIMEOUT), rig.log('bridge')[-3000:]
+        finally:
+            client.node.destroy_timer(bad_timer)
+        # the stop in force stays armed (a command timeout of a starved bridge clears it
+        # until the next command, which arms it again)
+        ok, (level, message, values) = client.wait_diag(
+            lambda level, msg, v: int(v['rejected commands']) >= rejected + 3
+            and v['angle stop'] == 'armed' and v['angle stop target'] == target)
+        assert ok, (client.diag[-1:], rig.log('bridge')[-3000:])
+        assert "field 'stop_" in values['last rejection'], values
+        assert _wait_rows(client, len(client.joints), running, 0.2) is not None, \
+            (client.joints[-1:], rig.log('bridge')[-3000:])
+
+        # a stop 20 revolutions ahead of motor E: 0 V once E's angle passes it
+        runs = []
+        for _ in range(STOP_ATTEMPTS):
+            on_time, stop, rest, details = _stop_run(rig, expected)
+            runs.append(details)
+            if on_time:
+                break
+        else:
+            pytest.fail('0 V never came within one report period of motion past the stop '
+                        f'angle: {runs}')
+
+        # at rest for as long as the same stop repeats
+        t_rest = client.joints[rest][1]
+        assert client.spin_until(lambda: client.joints[-1][1] > t_rest + 1.0, TIMEOUT)
+        held = _rows(client, rest)
+        assert all(_still(row) for row in held), held[np.argmax(np.abs(held[:, 4:7]).max(1))]
+        assert np.all(np.ptp(held[:, 1:4], axis=0) < 1e-3), np.ptp(held[:, 1:4], axis=0)
+        ok, (level, message, values) = client.wait_diag(
+            lambda level, msg, v: v['angle stop'] == 'reached')
+        assert ok, (client.diag[-1:], rig.log('bridge')[-3000:])
+        assert level == DiagnosticStatus.OK and 'angle stop reached: motors 0 V' in message
+        assert values['angle stop target'] == f'motor E at {stop:.4f} rad (clockwise)'
+        assert int(values['angle stops reached']) >= 1
+        assert values['applied voltages [V]'] == '0.0000, 0.0000, 0.0000', values
+        assert values['commanded voltages [V]'] == '1.0000, -1.0000, 1.0000', values
+
+        # the command without the stop drives them again
+        client.stop = None
+        assert _wait_rows(client, len(client.joints), running, 0.3) is not None, \
+            (client.joints[-1:], rig.log('bridge')[-3000:])
+        ok, (level, message, values) = client.wait_diag(
+            lambda level, msg, v: v['angle stop'] == 'none')
+        assert ok, (client.diag[-1:], rig.log('bridge')[-3000:])
+        assert values['angle stop target'] == 'none'
+    finally:
+        client.node.destroy_timer(timer)
+        client.command, client.stop = None, None
+    assert rig.procs['bridge'].poll() is None
+    log = rig.log('bridge')
+    assert 'Traceback' not in log[log.rindex('motor board on'):]
+
+
 def test_odometry_from_the_pose_sensor_is_passed_on(rig):
     client = rig.client
     bridge = rig.start('bridge_odom', [
@@ -666,6 +899,10 @@ def test_bridge_refuses_invalid_parameters(ros_env):
 
 def test_bridge_rejects_like_the_simulator():
     assert hardware_bridge.MAX_VOLTAGE_FACTOR == simulator.MAX_VOLTAGE_FACTOR
+    # the same checks of the angle-locked terms and of the angle stop (bad stop fields:
+    # test_angle_stop_holds_the_motors_at_0v_until_released)
+    assert hardware_bridge.validate_angle_terms is simulator.validate_angle_terms
+    assert hardware_bridge.validate_angle_stop is simulator.validate_angle_stop
 
 
 def _console_scripts():

@@ -22,6 +22,21 @@ and the planner do not know which one runs):
   and /diagnostics ``angle terms`` saying so.  The board clamps to its own
   ``v_max`` (the host clamps alike and counts it in /diagnostics).  No valid
   command for ``command_timeout_s``: 0 V, terms 0.
+- applies the command's angle stop (``stop_sense``, ``stop_motor``,
+  ``stop_angle``; :mod:`vibrobot_ros.control.angle_stop`) itself, since the
+  serial protocol carries no stop: a bad stop is rejected as the simulator
+  rejects it (naming the field; the previous command stays).  At each STATE
+  report the bridge compares the unwrapped angles it publishes on
+  /joint_states (sensed or estimated) with the stop, and also when a command
+  arrives (a stop already passed holds at once); once motor ``stop_motor``
+  has turned in the sense ``stop_sense`` to ``stop_angle`` or past it, the
+  board gets 0 V and no angle-locked terms on every motor, whatever the
+  commands say, for as long as they carry that same stop.  So the motors
+  stop within one report period of the board (``report_period_s``, plus the
+  host's reaction time) of the stop angle, not at the board's own PWM rate
+  as a board with the stop in its firmware would.  A command with another
+  stop, or none, releases it; so do the command timeout and a lost link.
+  /diagnostics ``angle stop``: none / armed / reached.
 - publishes ``/joint_states`` (``motor_d/e/f``: angle [rad, unwrapped], speed
   [rad/s], torque [N m]; stamped with the time the board sampled them, on the
   node's clock) for the newest STATE report of the board: sensed where
@@ -40,15 +55,17 @@ and the planner do not know which one runs):
 - publishes ``/diagnostics`` (status ``<node>: motor board``) at 1 Hz and at
   each change of the backend state: state (unconfigured / inactive / active /
   error), speed source, board id and protocol version, whether the
-  angle-locked terms are applied (``angle terms``), frame counters
+  angle-locked terms are applied (``angle terms``), the angle stop
+  (``angle stop``, ``angle stop target``, ``angle stops reached``), frame counters
   (received, sent, CRC and length errors, discarded bytes, malformed frames,
   sequence gaps, the board's own rejected frames), errors.
 
 The board is driven through :class:`~vibrobot_ros.hardware.serial_backend.
 SerialBackend` (life cycle of ros2_control's SystemInterface).  A thread owns
-it: it reads reports (waiting at most 2 ms), writes the newest command (a
-HEARTBEAT every ``heartbeat_period_s`` when nothing changes) and publishes
-/joint_states.  When the port fails or the board falls silent for
+it: it reads reports (waiting at most 2 ms), checks the angle stop at the
+newest report's angles, writes the newest command (0 V once the stop is
+reached; a HEARTBEAT every ``heartbeat_period_s`` when nothing changes) and
+publishes /joint_states.  When the port fails or the board falls silent for
 ``link_timeout_s``, the backend goes to its error state (0 V + disable sent
 where the port still works, port closed), the node reports ERROR on
 /diagnostics and retries every ``reconnect_period_s``, opening ``port`` by its
@@ -76,8 +93,10 @@ from vibrobot_interfaces.msg import MotorCommand
 
 from .common import (
     command_limit_reason, declare_platform_parameters, DEFAULT_QOS, double_descriptor,
-    MOTOR_NAMES, run_until_signal, validate_angle_terms, validate_motor_command,
+    MOTOR_NAMES, run_until_signal, validate_angle_stop, validate_angle_terms,
+    validate_motor_command,
 )
+from ..control.angle_stop import AngleStop
 from ..hardware.backend import BackendState
 from ..hardware.motor_bank import MotorBank
 from ..hardware.serial_backend import SerialBackend
@@ -101,6 +120,15 @@ def _quat_yaw(q):
     return math.atan2(2.0 * (q.w * q.z + q.x * q.y), 1.0 - 2.0 * (q.y * q.y + q.z * q.z))
 
 
+def _stop_target(spec):
+    """Describe an angle stop ``(sense, motor, angle)`` (or None) for /diagnostics."""
+    if spec is None:
+        return 'none'
+    sense, motor, angle = spec
+    return (f'motor {"DEF"[motor]} at {angle:.4f} rad '
+            f'({"counterclockwise" if sense > 0 else "clockwise"})')
+
+
 class HardwareBridgeNode(Node):
     """ROS 2 adapter of the motor board (:class:`SerialBackend`)."""
 
@@ -120,6 +148,9 @@ class HardwareBridgeNode(Node):
         self._terms = (np.zeros(3), np.zeros(3))    # commanded sin_term, cos_term [V]
         self._command_t = None          # monotonic time of the newest valid command
         self._command_timeouts = 0
+        self._angle_stop = AngleStop()  # the angle stop of the command (lock held)
+        self._theta = None              # the newest angles published on /joint_states
+        self._stops_reached = 0
         self._terms_warned = False      # the 'terms dropped' warning of this connection
         self._rejected = 0
         self._last_rejection = ''
@@ -253,6 +284,8 @@ class HardwareBridgeNode(Node):
         if ok:
             ok, reason, sin_term, cos_term = validate_angle_terms(msg)
         if ok:
+            ok, reason, stop = validate_angle_stop(msg)
+        if ok:
             reason = command_limit_reason(values, sin_term, cos_term, MAX_VOLTAGE_FACTOR
                                           * self._params.motor.V_nominal, 'V')
             ok = not reason
@@ -267,6 +300,10 @@ class HardwareBridgeNode(Node):
             self._command = values
             self._terms = (sin_term, cos_term)
             self._command_t = time.monotonic()
+            # the same stop keeps its state; another one is armed afresh and checked at
+            # once against the newest angles (a stop already passed holds now)
+            self._angle_stop.set(stop)
+            self._check_stop()
 
     def pose_callback(self, msg):
         """Republish an external pose (PoseStamped or Odometry) as /odom and /tf."""
@@ -316,16 +353,34 @@ class HardwareBridgeNode(Node):
 
     # -- the I/O loop (its own thread) --------------------------------------------------------
     def _clear_command(self):
-        """Forget the command: 0 V and no angle-locked terms (call with the lock held)."""
+        """Forget the command: 0 V, no angle-locked terms, no angle stop (lock held)."""
         self._command = np.zeros(3)
         self._terms = (np.zeros(3), np.zeros(3))
         self._command_t = None
+        self._angle_stop.clear()
+
+    def _check_stop(self):
+        """Latch the angle stop if the newest angles reached it (call with the lock held)."""
+        stop = self._angle_stop
+        if stop.armed and self._theta is not None and stop.update(self._theta):
+            self._stops_reached += 1
+            sense, motor, angle = stop.spec
+            self.get_logger().debug(
+                f'angle stop reached: motor {"DEF"[motor]} at {self._theta[motor]:.4f} rad, '
+                f'stop {angle:.4f} rad: all motors 0 V')
+
+    def _stop_at(self, theta):
+        """Take the angles of a report (as published) and check the angle stop against them."""
+        with self._lock:
+            self._theta = theta
+            self._check_stop()
 
     def _current_command(self):
         """
         Return ``(volts, sin_term, cos_term)`` to apply now.
 
-        All 0 before the first command and after command_timeout_s without one.
+        All 0 before the first command, after command_timeout_s without one and
+        while the command's angle stop holds (reached).
         """
         timeout = self._settings['command_timeout_s']
         with self._lock:
@@ -336,6 +391,8 @@ class HardwareBridgeNode(Node):
                 self._command_timeouts += 1
                 self.get_logger().warning(
                     f'no valid command on {TOPIC_COMMAND} for {timeout:g} s: all motors 0 V')
+                return np.zeros(3), np.zeros(3), np.zeros(3)
+            if self._angle_stop.latched:
                 return np.zeros(3), np.zeros(3), np.zeros(3)
             return self._command, self._terms[0], self._terms[1]
 
@@ -369,6 +426,7 @@ class HardwareBridgeNode(Node):
         info = b.info
         with self._lock:
             self._clear_command()           # a command from before the outage is stale
+            self._theta = None              # the new board's angles start afresh
         self._terms_warned = False
         self._model.reset()
         self._report_t = None
@@ -423,17 +481,23 @@ class HardwareBridgeNode(Node):
                 self._stop.wait(IDLE_WAIT_S)
                 return
         ok, states = b.read(READ_WAIT_S)
+        if states is not None:
+            # the angles /joint_states will carry; an angle stop they reach holds 0 V from
+            # the write that follows
+            estimate = self._estimate(states)
+            self._stop_at(estimate[0])
         if b.state is BackendState.ACTIVE:
             self._write(b)
         if b.state is not BackendState.ACTIVE:
             self._lost(b)
             return
         if states is not None:
-            self._publish_joints(states)
+            self._publish_joints(states, *estimate)
 
     def _lost(self, b):
         with self._lock:
             self._clear_command()
+            self._theta = None
         self._logged_error = (b.last_error, time.monotonic())
         self.get_logger().error(
             f'motor board link failed: {b.last_error}; motors commanded 0 V, reconnecting '
@@ -445,7 +509,27 @@ class HardwareBridgeNode(Node):
             self._last_state = b.state
             self.publish_diagnostics()
 
-    def _publish_joints(self, st):
+    def _estimate(self, st):
+        """
+        Return ``(theta, omega, sensed)``: the angles and speeds of a report, as published.
+
+        Sensed (the board's) where the board senses them and speed_source says so,
+        otherwise the Eq. 11 model's, which integrates the previous report's
+        voltages up to this report.
+        """
+        if self._report_t is not None:
+            self._model.advance(max(st.stamp - self._report_t, 0.0))
+        self._report_t = st.stamp
+        sensed = self._speed_source == 'sensed' and st.velocities is not None
+        if sensed:
+            omega = np.array(st.velocities, dtype=float)
+            theta = (np.array(st.positions, dtype=float) if st.positions is not None
+                     else self._model.theta.copy())
+        else:
+            omega, theta = self._model.omega.copy(), self._model.theta.copy()
+        return theta, omega, sensed
+
+    def _publish_joints(self, st, theta, omega, sensed):
         m = self._params.motor
         volts = np.array(st.voltages)
         # the angle-locked terms the board was given (STATE carries the mean part V only)
@@ -454,19 +538,9 @@ class HardwareBridgeNode(Node):
                 self._backend, 'sent_terms', ((0.0, 0.0, 0.0), (0.0, 0.0, 0.0))))
         else:
             sin_term, cos_term = np.zeros(3), np.zeros(3)
-        # the model integrates the previous report's voltages up to this report
-        if self._report_t is not None:
-            self._model.advance(max(st.stamp - self._report_t, 0.0))
+        # the model holds this report's voltages until the next report
         self._model.set_voltages(volts, sin_term, cos_term)
-        self._report_t = st.stamp
         self._watchdog_tripped = st.watchdog_tripped
-        sensed = self._speed_source == 'sensed' and st.velocities is not None
-        if sensed:
-            omega = np.array(st.velocities)
-            theta = (np.array(st.positions) if st.positions is not None
-                     else self._model.theta.copy())
-        else:
-            omega, theta = self._model.omega.copy(), self._model.theta.copy()
         if sensed and st.currents is not None:
             effort = m.k_T * np.array(st.currents)
         else:       # Eq. 10 at the voltage applied at the motor angle
@@ -494,6 +568,8 @@ class HardwareBridgeNode(Node):
                 command, sin_term, cos_term = np.zeros(3), np.zeros(3), np.zeros(3)
             rejected, last_rejection = self._rejected, self._last_rejection
             timeouts = self._command_timeouts
+            stop_spec, stop_latched = self._angle_stop.spec, self._angle_stop.latched
+            stops_reached = self._stops_reached
         active = state is BackendState.ACTIVE
         if state is BackendState.ERROR:
             level, text = DiagnosticStatus.ERROR, f'error: {b.last_error}; motors 0 V'
@@ -503,6 +579,8 @@ class HardwareBridgeNode(Node):
             level, text = DiagnosticStatus.WARN, 'board watchdog holds the motors at 0 V'
         else:
             level, text = DiagnosticStatus.OK, f'active; speeds {self._speed_source}'
+            if stop_latched:
+                text += '; angle stop reached: motors 0 V'
         applied = b.latest.voltages if (active and b.latest is not None) else (0.0,) * 3
         values = {
             'state': state.value,
@@ -519,6 +597,10 @@ class HardwareBridgeNode(Node):
             'commanded cos_term [V]': ', '.join(f'{v:.4f}' for v in
                                                 (cos_term if active else np.zeros(3))),
             'angle terms': self._angle_terms_status()[1] if active else 'none (not connected)',
+            'angle stop': ('none' if stop_spec is None
+                           else 'reached' if stop_latched else 'armed'),
+            'angle stop target': _stop_target(stop_spec),
+            'angle stops reached': str(stops_reached),
             'board watchdog tripped': 'yes' if self._watchdog_tripped and active else 'no',
             'connections': str(b.configurations),
             'link errors': str(b.errors),
