@@ -252,6 +252,7 @@ class _BoardMotors(_Motors):
         self.queue = []          # (due time, command, stop)
         self.latency_s = latency_s
         self.spec, self.latched, self.cut_at = None, False, None
+        self.cap = None
 
     def send(self, command, stop):
         self.queue.append((self.t + self.latency_s, np.asarray(command, dtype=float), stop))
@@ -268,7 +269,10 @@ class _BoardMotors(_Motors):
             sense, motor, angle = self.spec
             if sense * (self.theta[motor] - angle) >= 0.0:
                 self.latched, self.cut_at = True, self.theta.copy()
-        return super().step(np.zeros(3) if self.latched else command)
+        command = np.zeros(3) if self.latched else command
+        if self.cap is not None:            # a speed cap (the driver's synchronous start)
+            command = np.clip(command, -self.cap(self.t), self.cap(self.t))
+        return super().step(command)
 
 
 def _run_board(executor, motors, limit_s=5.0):
@@ -395,3 +399,17 @@ def test_a_spin_up_profile_moves_the_stop_by_its_excess():
         cuts.append(abs(motors.cut_at[0]) / (2 * math.pi))
     assert profile.excess == pytest.approx(3 * STEP)
     assert cuts[1] - cuts[0] == pytest.approx(3.0, abs=0.2)   # 1 ms plant steps: 0.17 rev
+
+
+def test_no_angle_stop_before_the_count_has_begun():
+    # While the driver synchronises the motors below omega_sl (as long as their phases
+    # take), a stop ahead would be a deadline only the planner's updates push on: none
+    # is given until the first counted step; then the block still ends at its length.
+    ex = StepExecutor(_step_of, STOP, angle_stops=True)
+    ex.start([_Block((-W, 0.0, W), 30, STEP)])
+    motors = _BoardMotors()
+    motors.cap = lambda t: 0.5 * W if t < 0.4 else math.inf   # no step below omega_c
+    specs = _run_board(ex, motors)
+    assert ex.done and motors.latched
+    assert all(spec is None for t, spec, _ in specs if t < 0.4)
+    assert any(spec is not None for t, spec, _ in specs if t >= 0.4)

@@ -34,7 +34,8 @@ def _share(package, *parts):
 
 @pytest.mark.parametrize('cls, fields', [
     (MotorCommand, {'header': 'std_msgs/Header', 'mode': 'uint8', 'value': 'double[3]',
-                    'sin_term': 'double[3]', 'cos_term': 'double[3]'}),
+                    'sin_term': 'double[3]', 'cos_term': 'double[3]', 'stop_sense': 'int8',
+                    'stop_motor': 'uint8', 'stop_angle': 'double'}),
     (LegForces, {'header': 'std_msgs/Header', 'normal': 'double[3]',
                  'friction': 'geometry_msgs/Vector3[3]', 'sliding': 'boolean[3]',
                  'state': 'uint8', 'mode': 'string'}),
@@ -60,6 +61,8 @@ def test_fields(cls, fields):
 
 def test_constants():
     assert (MotorCommand.VOLTAGE, MotorCommand.OMEGA) == (0, 1)
+    assert (MotorCommand.STOP_CW, MotorCommand.STOP_NONE, MotorCommand.STOP_CCW) == (-1, 0, 1)
+    assert MotorCommand().stop_sense == MotorCommand.STOP_NONE   # a default command: no stop
     states = ['STUCK', 'SLIDING', 'PIVOT_A', 'PIVOT_B', 'PIVOT_C', 'TIPPED']
     assert [getattr(LegForces, 'STATE_' + s) for s in states] == list(range(6))
     assert (PathSegment.TRANSLATE, PathSegment.ROTATE) == (0, 1)

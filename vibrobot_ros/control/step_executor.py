@@ -323,6 +323,13 @@ class StepExecutor:
         """Estimate the block's stop angle; return False if it cannot have one."""
         if not (self._angle_stops and self._unwrapped and self._origin is not None):
             return False
+        if self._stop_angle is None and self._length_done <= 0.0:
+            # Not before the count has begun: while the driver synchronises the motors
+            # (below omega_sl, as long as their phases take) or they spin up, a stop
+            # ahead is a deadline that only the planner's updates push on, and a
+            # starved planner (0.3-1.3 s seen in the demo) let the motors reach it
+            # before they had moved the platform at all.
+            return False
         revs = len(self._rev_lengths)
         if self._stop_angle is not None and revs == self._stop_revs:
             return True     # estimated at every revolution (the estimate moves with them)
