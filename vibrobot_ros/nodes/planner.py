@@ -34,7 +34,7 @@ Interfaces (reliable, keep last 10, volatile, unless said otherwise):
   at a time, and after each the planner measures the pose and, while the
   segment's error exceeds half the goal tolerance and CORRECTION_MIN_STEPS
   steps (from the pose where the segment started), steps the
-  remainder (back or forth, in CORRECTION_CYCLES cycles of 0.5 to 1 times
+  remainder (back or forth, in CORRECTION_CYCLES cycles of 0.7 to 1 times
   the segment's step size; at most ``pose_corrections`` passes;
   :func:`vibrobot_ros.planning.correction_segment`).  Without a
   fresh /odom (a platform with no pose sensor) it stays open loop and says
@@ -136,8 +136,10 @@ CORRECTION_CYCLES = 16
 CORRECTION_MIN_STEPS = 8
 #: ... but steps of at least this fraction of the segment's: smaller steps need speeds
 #: close to omega_c, where the short block ends before the driver's speed loop settled
-#: and the step, steep in the speed, is far from the planned one.
-MIN_CORRECTION_STEP = 0.5
+#: and the step, steep in the speed, is far from the planned one; and where a motor the
+#: phase lock slows a little runs below omega_c, counts nothing and the pass never ends
+#: (seen with half steps on a loaded machine, then stopped as a runaway).
+MIN_CORRECTION_STEP = 0.7
 
 
 @dataclass
