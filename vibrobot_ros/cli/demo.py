@@ -36,6 +36,8 @@ __all__ = ['add_parser', 'run', 'write_params']
 DEFAULT_PATH = 'paper_path.yaml'
 PROGRESS_PERIOD_S = 1.0
 STARTUP_TIMEOUT_S = 90.0
+#: Niceness the demo client adds to itself once the nodes run (it is not time-critical).
+DEMO_CLIENT_NICE = 10
 
 
 def add_parser(subparsers, common):
@@ -115,6 +117,7 @@ def run(args, params):
             '-p', f'real_time_factor:={args.real_time_factor}'])
         group.start_node('driver', common)
         group.start_node('planner', common)
+        _yield_to_the_nodes()
         report = _run_goal(env, group, segments, plan, max_step, args.timeout, interrupted)
     finally:
         # Nodes first (their last messages are recorded), the recorder last.
@@ -127,6 +130,21 @@ def run(args, params):
         for s, handler in old.items():
             signal.signal(s, handler)
     return _write_outputs(out, report, interrupted, params)
+
+
+def _yield_to_the_nodes():
+    """
+    Lower this process's scheduling priority (nice +DEMO_CLIENT_NICE), after the nodes started.
+
+    The demo's own client only prints progress and takes the final pose; the five
+    processes want more than two cores, and a planner starved for up to 1.3 s (measured)
+    decides its stop angles too late.  The nodes keep their priority (started before);
+    where lowering is not allowed, nothing changes.
+    """
+    try:
+        os.nice(DEMO_CLIENT_NICE)
+    except OSError:
+        pass
 
 
 def _plan_notes(plan):

@@ -12,6 +12,7 @@ Utilities shared by the vibrobot_ros nodes (rclpy adapters over the core).
   may arrive with the wrong length or non-numbers from a careless publisher.
 """
 
+import gc
 import math
 import os
 import signal
@@ -307,6 +308,10 @@ def run_until_signal(make_node, name, on_stop=None, args=None):
         node = make_node()
         executor = SingleThreadedExecutor()
         executor.add_node(node)
+        # The imports (numba's above all) leave ~10^5 long-lived objects that every full
+        # garbage collection would scan again: moved out of its reach, so that a
+        # collection does not stall the node's control loop.
+        gc.freeze()
         while stop.signum is None:
             executor.spin_once(timeout_sec=0.1)
     except (KeyboardInterrupt, ExternalShutdownException):

@@ -367,7 +367,7 @@ class PlannerNode(Node):
 
     def _cut_model(self, block):
         """Return (stop phase [rad], tail [steps]) of an angle stop of ``block``."""
-        key = (block.primitive.name, round(block.omega, -1))
+        key = (block.primitive.name, round(block.omega, 3))   # exact: the step is steep
         if key not in self._cut_models:
             if self._settings['motor_model'] == 'dc':
                 phase, tail = best_stop_phase(
@@ -387,7 +387,7 @@ class PlannerNode(Node):
         """Return the :class:`SpinUpProfile` of ``block`` from rest, through the driver's loop."""
         if self._settings['motor_model'] != 'dc':
             return None     # ideal speed sources: no spin-up
-        key = (block.primitive.name, round(block.omega, -1))
+        key = (block.primitive.name, round(block.omega, 3))   # exact: the step is steep
         if key not in self._spin_ups:
             s = self._settings
             config = ControllerConfig(ramp_rate=s['driver_ramp_rate_v_per_s'],
@@ -599,6 +599,13 @@ class PlannerNode(Node):
             job.failed = True
             blocks = []
         if self._job is not None:
+            # Zero speed at once, then build the new job's tables (up to a second of CPU
+            # on a loaded machine): the motors must not run on under the old job's far
+            # stop meanwhile (seen: 110 revolutions more than a preempting 13-cycle goal).
+            if self._publishing and self._executor.active:
+                self._executor.cancel()
+                self._publish_command()
+            self._prepare(blocks)
             self._finish(self._job, 'preempted', f'preempted by {job.name}')
         self._job = job
         self._start_blocks(blocks)
