@@ -410,6 +410,22 @@ def test_bad_commands_rejected_node_keeps_publishing(make):
     assert h.spin_until(lambda: joints[-1].velocity.tolist() == [-W, 0.0, W])
 
 
+def test_bytes_that_do_not_decode_are_rejected_and_the_node_runs_on(make):
+    # Truncated CDR (a careless or broken publisher) used to raise inside the executor
+    # when a field did not convert, which stopped the simulator; it is now taken raw and
+    # rejected with the reason.
+    h = make(motor_input='omega')
+    joints = h.subscribe('/joint_states', JointState)
+    h.wait_for_command_subscriber()
+    rejected = h.node._rejected
+    whole = serialize_message(MotorCommand(mode=MotorCommand.OMEGA, stop_sense=1))
+    for cut in (4, 9, 12, 30):
+        h.command_pub.publish(whole[:-cut])
+    assert h.spin_until(lambda: h.node._rejected >= rejected + 4)
+    h.command((-W, 0.0, W))
+    assert h.spin_until(lambda: joints[-1].velocity.tolist() == [-W, 0.0, W])
+
+
 def test_watchdog_stops_motors(make):
     h = make(motor_input='omega', command_timeout_s=0.2)
     joints = h.subscribe('/joint_states', JointState)

@@ -25,6 +25,7 @@ import rclpy
 from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.serialization import deserialize_message, serialize_message
 from rclpy.signals import SignalHandlerOptions
 
 from ..control.angle_stop import check_stop_spec
@@ -32,7 +33,7 @@ from ..params import load_params, PARAMETER_SCHEMA, params_from_mapping
 
 __all__ = [
     'DEFAULT_QOS', 'MOTOR_NAMES', 'RANGE_HIGH_FINITE', 'check_platform_update',
-    'command_limit_reason',
+    'command_limit_reason', 'decode_motor_command',
     'declare_platform_parameters', 'double_descriptor', 'params_from_node',
     'run_until_signal', 'stamp_from_seconds', 'StopRequest', 'subnormal_reason',
     'validate_angle_stop',
@@ -260,6 +261,28 @@ def validate_angle_stop(msg):
     spec, reason = check_stop_spec(getattr(msg, 'stop_sense', 0), getattr(msg, 'stop_motor', 0),
                                    getattr(msg, 'stop_angle', 0.0))
     return not reason, reason, spec
+
+
+def decode_motor_command(data):
+    """
+    Decode serialized MotorCommand bytes; return ``(msg, '')`` or ``(None, reason)``.
+
+    Nodes subscribe raw and decode here, so that bytes which do not convert
+    (a short array or a truncated message from a publisher without field
+    checks) are rejected with a reason instead of raising inside the executor,
+    which would stop the node; a whole float64 of extra bytes is refused too.
+    """
+    from vibrobot_interfaces.msg import MotorCommand
+    try:
+        msg = deserialize_message(data, MotorCommand)
+    except RuntimeError:  # rclpy's RMWError or a field that does not convert
+        return None, (f"{len(data)} bytes do not decode; field 'value' (and 'sin_term', "
+                      "'cos_term') must be float64[3] (3 entries, D, E, F)")
+    extra = len(data) - len(serialize_message(msg))
+    if extra >= 8:  # a few bytes could be padding; a whole float64 is not
+        return None, (f'{extra} bytes after the last field (more than 3 entries?); field '
+                      "'value' (and 'sin_term', 'cos_term') must be float64[3]")
+    return msg, ''
 
 
 def stamp_from_seconds(seconds):

@@ -68,13 +68,13 @@ from rcl_interfaces.msg import SetParametersResult
 from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.qos import qos_profile_sensor_data
-from rclpy.serialization import deserialize_message, serialize_message
+from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import JointState
 from vibrobot_interfaces.msg import MotorCommand
 
 from .common import (
-    check_platform_update, declare_platform_parameters, DEFAULT_QOS, double_descriptor,
-    MOTOR_NAMES, run_until_signal, subnormal_reason, validate_angle_stop,
+    check_platform_update, declare_platform_parameters, decode_motor_command, DEFAULT_QOS,
+    double_descriptor, MOTOR_NAMES, run_until_signal, subnormal_reason, validate_angle_stop,
     validate_angle_terms, validate_motor_command,
 )
 from ..analysis.critical_speeds import RPM
@@ -341,20 +341,9 @@ class DriverNode(Node):
 
     def motor_command_callback(self, data):
         """Decode, validate and apply a serialized MotorCommand from /motor_command."""
-        try:
-            msg = deserialize_message(data, MotorCommand)
-        except RuntimeError:  # rclpy's RMWError: the bytes do not decode
-            self._reject('decode', (
-                f'rejected MotorCommand on {TOPIC_COMMAND}: {len(data)} bytes do not decode; '
-                "field 'value' (and 'sin_term', 'cos_term') must be float64[3] (3 entries, "
-                'D, E, F)'))
-            return
-        extra = len(data) - len(serialize_message(msg))
-        if extra >= 8:  # a few bytes could be padding; a whole float64 is not
-            self._reject('decode', (
-                f'rejected MotorCommand on {TOPIC_COMMAND}: {extra} bytes after the last '
-                "field (more than 3 entries?); field 'value' (and 'sin_term', 'cos_term') "
-                'must be float64[3]'))
+        msg, reason = decode_motor_command(data)
+        if msg is None:
+            self._reject('decode', f'rejected MotorCommand on {TOPIC_COMMAND}: {reason}')
             return
         self.handle_motor_command(msg)
 

@@ -92,7 +92,8 @@ from tf2_msgs.msg import TFMessage
 from vibrobot_interfaces.msg import MotorCommand
 
 from .common import (
-    command_limit_reason, declare_platform_parameters, DEFAULT_QOS, double_descriptor,
+    command_limit_reason, declare_platform_parameters, decode_motor_command, DEFAULT_QOS,
+    double_descriptor,
     MOTOR_NAMES, run_until_signal, validate_angle_stop, validate_angle_terms,
     validate_motor_command,
 )
@@ -169,8 +170,9 @@ class HardwareBridgeNode(Node):
         self._odom_pub = self.create_publisher(Odometry, '/odom', DEFAULT_QOS)
         self._tf_pub = self.create_publisher(TFMessage, '/tf', DEFAULT_QOS)
         self._diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', DEFAULT_QOS)
+        # raw: bytes that do not decode are rejected here instead of stopping the node
         self._command_sub = self.create_subscription(
-            MotorCommand, TOPIC_COMMAND, self.voltage_command_callback, DEFAULT_QOS)
+            MotorCommand, TOPIC_COMMAND, self._voltage_command_bytes, DEFAULT_QOS, raw=True)
         pose_cls = POSE_TYPES[s['pose_type']]
         self._pose_sub = self.create_subscription(
             pose_cls, s['pose_topic'], self.pose_callback, DEFAULT_QOS)
@@ -278,6 +280,16 @@ class HardwareBridgeNode(Node):
         self._warned[kind] = (now, 0)
 
     # -- callbacks (executor thread) -------------------------------------------------------
+    def _voltage_command_bytes(self, data):
+        msg, reason = decode_motor_command(data)
+        if msg is None:
+            with self._lock:
+                self._rejected += 1
+                self._last_rejection = reason
+            self._warn('decode', f'rejected MotorCommand on {TOPIC_COMMAND}: {reason}')
+            return
+        self.voltage_command_callback(msg)
+
     def voltage_command_callback(self, msg):
         """Validate a MotorCommand (as the simulator does) and make it the board's command."""
         ok, reason, values = validate_motor_command(msg, expected_mode=MotorCommand.VOLTAGE)

@@ -81,7 +81,8 @@ from vibrobot_interfaces.msg import LegForces, MotorCommand
 from vibrobot_interfaces.srv import Reset
 
 from .common import (
-    check_platform_update, command_limit_reason, declare_platform_parameters, DEFAULT_QOS,
+    check_platform_update, command_limit_reason, declare_platform_parameters,
+    decode_motor_command, DEFAULT_QOS,
     double_descriptor, MOTOR_NAMES, stamp_from_seconds, validate_angle_stop,
     validate_angle_terms,
     validate_motor_command,
@@ -165,9 +166,10 @@ class SimulatorNode(Node):
         self._diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', DEFAULT_QOS)
         self._clock_pub = (self.create_publisher(Clock, '/clock', DEFAULT_QOS)
                            if self._publish_clock else None)
+        # raw: bytes that do not decode are rejected here instead of stopping the node
         self._command_sub = self.create_subscription(
-            MotorCommand, '/motors/voltage_command', self.voltage_command_callback,
-            DEFAULT_QOS)
+            MotorCommand, '/motors/voltage_command', self._voltage_command_bytes,
+            DEFAULT_QOS, raw=True)
         self._reset_srv = self.create_service(Reset, '~/reset', self.reset_callback)
         self._pause_srv = self.create_service(SetBool, '~/pause', self.pause_callback)
         self.add_on_set_parameters_callback(self._on_set_parameters)
@@ -271,6 +273,17 @@ class SimulatorNode(Node):
                 self._rebase = True
 
     # -- callbacks (executor thread) -------------------------------------------
+    def _voltage_command_bytes(self, data):
+        msg, reason = decode_motor_command(data)
+        if msg is None:
+            with self._lock:
+                self._rejected += 1
+            self.get_logger().warning(
+                f'rejected MotorCommand on /motors/voltage_command: {reason}',
+                throttle_duration_sec=1.0)
+            return
+        self.voltage_command_callback(msg)
+
     def voltage_command_callback(self, msg):
         """Validate a MotorCommand and hand it to the loop (applies at the next tick)."""
         expected = MOTOR_INPUTS[self._settings.motor_input]
