@@ -142,6 +142,13 @@ class DcStepModel:
         return 0.0 if ideal == 0.0 else ideal * self.ratio(signs, kind, omega)
 
 
+def _motion(kind, pose0, pose1):
+    """Distance (translation) or |rotation| (rotation) from pose0 to pose1 [m or rad]."""
+    if kind == 'translation':
+        return math.hypot(pose1[0] - pose0[0], pose1[1] - pose0[1])
+    return abs(pose1[2] - pose0[2])
+
+
 def stop_tail(params, signs, kind, omega, ramp_rate, latency, settle_revolutions=60,
               gravity_compensation=0.0, voltage_limit=DRIVER_VOLTAGE_LIMIT):
     """
@@ -171,10 +178,7 @@ def stop_tail(params, signs, kind, omega, ramp_rate, latency, settle_revolutions
         sim.advance(dt)
         if not np.any(volts) and np.all(np.abs(sim.motor_speeds) < 1.0):
             break
-    pose1 = sim.pose
-    if kind == 'translation':
-        return math.hypot(pose1[0] - pose0[0], pose1[1] - pose0[1])
-    return abs(pose1[2] - pose0[2])
+    return _motion(kind, pose0, sim.pose)
 
 
 def angle_stop_tail(params, signs, kind, omega, stop_phase=0.0, settle_revolutions=60,
@@ -206,10 +210,7 @@ def angle_stop_tail(params, signs, kind, omega, stop_phase=0.0, settle_revolutio
         sim.advance(0.05)
         if np.all(sim.motor_speeds == 0.0):
             break
-    pose1 = sim.pose
-    if kind == 'translation':
-        return math.hypot(pose1[0] - pose0[0], pose1[1] - pose0[1])
-    return abs(pose1[2] - pose0[2])
+    return _motion(kind, pose0, sim.pose)
 
 
 def best_stop_phase(params, signs, kind, omega, phases=16, gravity_compensation=0.0,
