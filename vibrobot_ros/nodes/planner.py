@@ -42,7 +42,12 @@ Interfaces (reliable, keep last 10, volatile, unless said otherwise):
 - publishes ``/motor_command`` (vibrobot_interfaces/MotorCommand, mode
   OMEGA) for the driver at ``control_rate_hz`` while a job runs, zero speeds
   until the motors stopped after it, then nothing (so the driver's watchdog
-  takes over).
+  takes over).  With ``angle_stops`` (default) a block that ends in a stop
+  carries its angle stop (``stop_*``; StepExecutor.stop_spec: at the block's
+  best stop phase, ``analysis.motor_ripple.best_stop_phase``, predicted with
+  the block's spin-up profile, ``control.spin_up``), published at once when
+  it moves, so that the motors end the block themselves and a late zero
+  command adds no steps.
 
 Parameters: every platform key of config/platform.yaml (the planner solves
 the same model as the simulator), ``speed_margin`` (omega_max below
