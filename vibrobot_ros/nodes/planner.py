@@ -127,6 +127,9 @@ _SETTING_NAMES = ('speed_margin', 'control_rate_hz', 'goal_tolerance', 'directio
                   'driver_gravity_compensation', 'driver_voltage_limit', 'pose_corrections')
 MOTOR_MODELS = ('dc', 'ideal')
 
+#: After the motors stopped, /odom is read this much later [s, wall clock] for results
+#: and corrections (its queue may be a few ticks behind).
+ODOM_SETTLE_S = 0.06
 #: /odom older than this [s, wall clock] is not used for a pose correction.
 ODOM_FRESH_S = 0.5
 #: A segment is corrected while its error exceeds this fraction of goal_tolerance x its size.
@@ -230,6 +233,7 @@ class PlannerNode(Node):
         self._odom_pose = None        # (x, y, psi) of the newest valid one decoded
         self._odom_t = -math.inf      # monotonic time the newest arrived
         self._publishing = False      # a job (or its final stop) is commanding speeds
+        self._done_since = None       # monotonic time the executor was first seen done
         self._refused = 0
         self._tipped = False          # /leg_forces says STATE_TIPPED (simulator only)
         self._command = MotorCommand(mode=MotorCommand.OMEGA)
@@ -640,6 +644,7 @@ class PlannerNode(Node):
             pass    # the forward plan exists; a correction plans (and reports) its own
 
     def _start_blocks(self, blocks):
+        self._done_since = None
         self._prepare(blocks)
         self._executor.start(blocks)
         self._publishing = True
@@ -765,6 +770,14 @@ class PlannerNode(Node):
                 segment_index=max(status.segment_index, 0), cycles_done=done,
                 cycles_total=total, x=x, y=y, psi=psi))
         if self._executor.done:
+            # The motors stopped (/joint_states); /odom, reliable and queued, may still be
+            # some ticks behind on a loaded machine (seen: the result 1.8 um short of the
+            # final pose): a few more control periods of it before the pose is used.
+            if self._done_since is None:
+                self._done_since = time.monotonic()
+            if time.monotonic() - self._done_since < ODOM_SETTLE_S:
+                return
+            self._done_since = None
             if not (job.failed or status.cancelled) and self._next_stage(job):
                 return
             outcome = ('failed' if job.failed else 'cancelled' if status.cancelled else 'done')
