@@ -112,8 +112,11 @@ JOINT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=2,
 RUNAWAY_FACTOR, RUNAWAY_MARGIN = 3, 100
 
 #: An angle stop is moved only while the old and the new angle are both more than this
-#: much running time ahead [s]: the change must reach the motors before they get there.
-STOP_GUARD_S = 0.1
+#: much running time ahead [s]: the change must reach the motors before they get there
+#: (typically 3-15 ms here).  Shorter is better for the prediction of the last steps (the
+#: driver's settling on a loaded machine): the 2 mrad rotation of test_system_planner
+#: ended 0.05-0.07 mrad off with 0.05 s, 0.01-0.14 mrad with 0.1 s.
+STOP_GUARD_S = 0.05
 
 #: Largest command latency the stop estimate learns [s].
 MAX_LATENCY_S = 0.2
