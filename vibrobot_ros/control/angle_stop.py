@@ -25,7 +25,7 @@ boards that cannot stop by themselves) share it.
 import math
 import numbers
 
-__all__ = ['AngleStop', 'check_stop_spec', 'NO_STOP']
+__all__ = ['AngleStop', 'check_stop_spec', 'describe_stop', 'NO_STOP']
 
 #: The "no stop" specification.
 NO_STOP = None
@@ -52,6 +52,15 @@ def check_stop_spec(sense, motor, angle):
             angle):
         return None, f"field 'stop_angle' = {angle!r} must be a finite angle [rad]"
     return (int(sense), int(motor), float(angle)), ''
+
+
+def describe_stop(spec):
+    """Describe a stop ``(sense, motor, angle)`` (or None) for logs and /diagnostics."""
+    if spec is None:
+        return 'none'
+    sense, motor, angle = spec
+    return (f'motor {"DEF"[motor]} at {angle:.4f} rad '
+            f'({"counterclockwise" if sense > 0 else "clockwise"})')
 
 
 class AngleStop:

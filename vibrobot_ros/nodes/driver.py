@@ -78,7 +78,7 @@ from .common import (
     validate_angle_terms, validate_motor_command,
 )
 from ..analysis.critical_speeds import RPM
-from ..control.angle_stop import AngleStop
+from ..control.angle_stop import AngleStop, describe_stop
 from ..control.motor_controller import ControllerConfig, MotorController
 
 __all__ = ['DriverNode', 'main']
@@ -555,13 +555,10 @@ class DriverNode(Node):
         return msg
 
     def _stop_text(self):
-        spec = self._stop.spec
-        if spec is None:
+        if self._stop.spec is None:
             return 'none'
-        sense, motor, angle = spec
         state = 'reached, motors held at 0 V' if self._stop.latched else 'armed'
-        return (f'motor {"DEF"[motor]} at {angle:.4f} rad '
-                f'({"counterclockwise" if sense > 0 else "clockwise"}): {state}')
+        return f'{describe_stop(self._stop.spec)}: {state}'
 
     def stop_motors(self, wait_s=0.2):
         """Drop the command and publish 0 V once, waiting up to ``wait_s`` for the acks."""

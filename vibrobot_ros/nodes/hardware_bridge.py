@@ -97,7 +97,7 @@ from .common import (
     MOTOR_NAMES, run_until_signal, validate_angle_stop, validate_angle_terms,
     validate_motor_command,
 )
-from ..control.angle_stop import AngleStop
+from ..control.angle_stop import AngleStop, describe_stop
 from ..hardware.backend import BackendState
 from ..hardware.motor_bank import MotorBank
 from ..hardware.serial_backend import SerialBackend
@@ -119,15 +119,6 @@ MAX_VOLTAGE_FACTOR = 10.0
 
 def _quat_yaw(q):
     return math.atan2(2.0 * (q.w * q.z + q.x * q.y), 1.0 - 2.0 * (q.y * q.y + q.z * q.z))
-
-
-def _stop_target(spec):
-    """Describe an angle stop ``(sense, motor, angle)`` (or None) for /diagnostics."""
-    if spec is None:
-        return 'none'
-    sense, motor, angle = spec
-    return (f'motor {"DEF"[motor]} at {angle:.4f} rad '
-            f'({"counterclockwise" if sense > 0 else "clockwise"})')
 
 
 class HardwareBridgeNode(Node):
@@ -611,7 +602,7 @@ class HardwareBridgeNode(Node):
             'angle terms': self._angle_terms_status()[1] if active else 'none (not connected)',
             'angle stop': ('none' if stop_spec is None
                            else 'reached' if stop_latched else 'armed'),
-            'angle stop target': _stop_target(stop_spec),
+            'angle stop target': describe_stop(stop_spec),
             'angle stops reached': str(stops_reached),
             'board watchdog tripped': 'yes' if self._watchdog_tripped and active else 'no',
             'connections': str(b.configurations),
