@@ -35,3 +35,25 @@
     J: 6.57909e-10    # inertia of the eccentric load [kg m^2]; not in the paper --
                       # assumption J = m r^2 (point mass, rotor inertia neglected)
     V_nominal: 1.4    # nominal operating voltage [V]; Table 1 ("~1.4")
+
+    # --- motor board (vibrobot_ros.board.BoardConfig; ROS parameters board.<name>) ---
+    # The board runs the fast loop on its own clock: speed loop, phase lock, revolution
+    # count, angle stops, watchdog, the queue of blocks.  The simulator simulates it, the
+    # driver and the planner check and plan against the same values.
+    board:
+      rate_hz: 1000.0           # control loop rate [Hz, board clock]
+      voltage_limit: 1.5        # |V| per motor, angle terms included [V]; the single
+                                # cell of Sec. 10 (Table 1: ~1.4 V operating voltage)
+      speed_margin: 0.03        # speeds stay this fraction below omega_tip (translation,
+                                # Eq. 29-31) / omega_hop (rotation, Eq. 33) [-]
+      ramp_rate: 20.0           # |dV/dt| of the speed loop [V/s]
+      command_timeout: 0.5      # watchdog of open-ended motions [s of board time]; 0 off
+      tracking_time_constant: 0.02  # speed loop closed-loop time constant [s]
+      phase_time_constant: 0.05 # phase lock time constant [s]
+      phase_authority: 0.05     # largest slow-down of the phase lock while running [-]
+      sync_tolerance: 0.02      # phase errors within this: in step [rad]
+      sync_timeout: 2.0         # not in step this long: PHASE_LOCK fault [s]
+      phase_fault: 0.5          # phase error beyond this while running: fault [rad]
+      gravity_compensation: 1.0 # gain on the (R/k_T) m g r sin(theta) term (Eq. 11) [-]
+      stopped_speed: 1.0        # below this a motor counts as stopped [rad/s]
+      status_rate_hz: 50.0      # periodic status reports [Hz, board clock]

@@ -12,7 +12,7 @@ import math
 import os
 
 __all__ = [
-    'Motor', 'PARAMETER_SCHEMA', 'Params', 'Platform', 'default_config_path',
+    'BOARD_SECTION', 'Motor', 'PARAMETER_SCHEMA', 'Params', 'Platform', 'default_config_path',
     'derive_motor_constants', 'load_params', 'parse_override', 'params_from_mapping',
 ]
 
@@ -204,6 +204,11 @@ def derive_motor_constants(V_nominal=1.4, omega_nominal_rpm=10000.0, i_nominal=0
     return {'k_T': k_T, 'c': c, 'b': b}
 
 
+#: The sub-mapping of config/platform.yaml that holds the motor board's settings
+#: (ROS parameters ``board.<name>``; see vibrobot_ros.board.config.load_board_config).
+BOARD_SECTION = 'board'
+
+
 def default_config_path():
     """Path of the shipped config/platform.yaml (source tree or installed share/)."""
     here = os.path.dirname(os.path.abspath(__file__))
@@ -292,6 +297,7 @@ def load_params(path=None, overrides=()):
     """
     path = path or default_config_path()
     values = dict(read_yaml_mapping(path))
+    values.pop(BOARD_SECTION, None)   # the motor board's settings (board.config)
     for item in overrides:
         key, value = parse_override(item) if isinstance(item, str) else item
         if key not in PARAMETER_SCHEMA:

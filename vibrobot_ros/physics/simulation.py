@@ -18,9 +18,9 @@ import time
 import numpy as np
 
 from . import integrator as K
+from .angle_stop import AngleStop, check_stop_spec
 from .model import build_parameter_vector, LEG_NAMES, MOTOR_NAMES
 from .motor import applied_voltage, motor_torque
-from ..control.angle_stop import AngleStop, check_stop_spec
 
 __all__ = [
     'LegReport', 'PlatformSimulator', 'SimulationError', 'SimulationResult', 'simulate',
@@ -169,12 +169,13 @@ class PlatformSimulator:
         self._cyc_n = np.zeros(1, dtype=np.int64)
         self._angle_stop = AngleStop()
         self._latch_record = None
+        self._t_origin = 0.0
         self._update_scale()
 
     @property
     def t(self):
         """Simulation time [s]."""
-        return float(self._aux[K.A_T])
+        return self._t_origin + float(self._aux[K.A_T])
 
     @property
     def pose(self):
@@ -361,15 +362,58 @@ class PlatformSimulator:
 
     def _update_scale(self):
         p = self.params.platform
-        w = max(float(np.max(np.abs(self._y[K.OM:K.OM + 3]))), 100.0)
+        y = self._y
+        w = max(abs(y[K.OM]), abs(y[K.OM + 1]), abs(y[K.OM + 2]), 100.0)
         self._aux[K.A_VSCALE] = p.m * p.r * w / p.horizontal_inertia
 
+    def drive(self, volts, sin_term, cos_term):
+        """
+        Voltage input from a trusted source (a motor board): lists of 3 finite floats [V].
+
+        As :meth:`set_voltages`, without the argument checks (the hot path of
+        :class:`~vibrobot_ros.board.simulated.BoardSimulation`, once per board tick).
+        """
+        if self._ist[K.I_INPUT] != K.INPUT_VOLTAGE or self._angle_stop.latched:
+            self.set_voltages(volts, sin_term, cos_term)
+            return
+        inp = self._inp
+        inp[0], inp[1], inp[2] = volts
+        inp[3], inp[4], inp[5] = sin_term
+        inp[6], inp[7], inp[8] = cos_term
+        self._update_scale()
+
     # -- integration ---------------------------------------------------------
+    def advance_interval(self, origin, duration):
+        """
+        Integrate from time ``origin`` for ``duration`` [s] in the interval's own time frame.
+
+        The kernel counts time from 0 within the interval, so the arithmetic of
+        an interval is the same wherever it lies: from the same state and
+        inputs, the same trajectory, bit for bit, whenever it starts (a board
+        tick is such an interval).  ``origin`` should be the current time;
+        event and revolution times are reported on the common clock.
+        """
+        ev0, cyc0 = int(self._ev_n[0]), int(self._cyc_n[0])
+        self._t_origin = float(origin)
+        self._aux[K.A_T] = 0.0
+        self._advance_local(float(duration))
+        cap = len(self._ev_t)
+        for k in range(max(ev0, int(self._ev_n[0]) - cap), int(self._ev_n[0])):
+            self._ev_t[k % cap] += self._t_origin
+        top = min(int(self._cyc_n[0]), len(self._cyc))
+        if top > cyc0:
+            self._cyc[cyc0:top, 0] += self._t_origin
+
     def advance_to(self, t_end):
         """Integrate to time ``t_end`` [s]."""
         if not math.isfinite(t_end):
             raise ValueError(f't_end must be finite, got {t_end!r}')
-        while t_end > self.t:
+        self._advance_local(t_end - self._t_origin)
+
+    def _advance_local(self, t_end):
+        """Integrate to local time ``t_end`` (time since the origin) [s]."""
+        aux = self._aux
+        while t_end > aux[K.A_T]:
             stop = self._angle_stop
             t_next = t_end
             if stop.armed:  # integrate to the predicted crossing, then look again
@@ -377,7 +421,7 @@ class PlatformSimulator:
                 sense, motor, _ = stop.spec
                 w = sense * self._y[K.OM + motor]
                 dt = min(remaining / w, STOP_CHUNK_S) if w > 0.0 else STOP_CHUNK_S
-                t_next = min(t_end, self.t + max(dt, STOP_MIN_DT_S))
+                t_next = min(t_end, aux[K.A_T] + max(dt, STOP_MIN_DT_S))
             self._advance_kernel(t_next)
             if stop.armed and (stop.remaining(self._y[K.TH:K.TH + 3]) <= STOP_TOLERANCE_RAD):
                 stop.latch()
@@ -399,6 +443,9 @@ class PlatformSimulator:
         times = np.ascontiguousarray(times, dtype=float)
         if times.ndim != 1 or not np.all(np.isfinite(times)) or np.any(np.diff(times) < 0):
             raise ValueError('sample times must be a finite, non-decreasing 1-D array')
+        if self._t_origin:   # back to one absolute clock (see advance_interval)
+            self._aux[K.A_T] += self._t_origin
+            self._t_origin = 0.0
         out = np.empty((len(times), K.NY))
         status, done = K.advance_sampled(self._P, self._y, self._ist, self._aux, self._inp,
                                          times, out, self._ev_t, self._ev_kind, self._ev_leg,
