@@ -10,10 +10,14 @@ find_package(action_msgs REQUIRED)
 
 rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/MotorCommand.msg"
+  "msg/MotorBlock.msg"
+  "msg/StepProgram.msg"
+  "msg/BoardStatus.msg"
   "msg/LegForces.msg"
   "msg/StepCommand.msg"
   "msg/PathSegment.msg"
   "srv/Reset.srv"
+  "srv/LoadProgram.srv"
   "action/FollowPath.action"
   DEPENDENCIES builtin_interfaces std_msgs geometry_msgs action_msgs
 )

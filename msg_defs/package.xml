@@ -4,8 +4,9 @@
   <name>vibrobot_interfaces</name>
   <version>0.1.0</version>
   <description>
-    Messages, services and actions of vibrobot_ros: motor commands, leg contact forces,
-    step commands, path segments, simulator reset and path following.
+    Messages, services and actions of vibrobot_ros: motor commands, step programs and the
+    motor board's status, leg contact forces, step commands, path segments, simulator reset
+    and path following.
   </description>
   <maintainer email="maintainers@vibrobot-ros.invalid">vibrobot_ros maintainers</maintainer>
   <license>Apache-2.0</license>

@@ -28,15 +28,14 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from rclpy.serialization import deserialize_message, serialize_message
 from rclpy.signals import SignalHandlerOptions
 
-from ..control.angle_stop import check_stop_spec
 from ..params import load_params, PARAMETER_SCHEMA, params_from_mapping
 
 __all__ = [
     'DEFAULT_QOS', 'MOTOR_NAMES', 'RANGE_HIGH_FINITE', 'check_platform_update',
-    'command_limit_reason', 'decode_motor_command',
-    'declare_platform_parameters', 'double_descriptor', 'params_from_node',
+    'board_config_from_node', 'check_board_update', 'command_limit_reason',
+    'decode_motor_command', 'declare_board_parameters', 'declare_platform_parameters',
+    'double_descriptor', 'params_from_node',
     'run_until_signal', 'stamp_from_seconds', 'StopRequest', 'subnormal_reason',
-    'validate_angle_stop',
     'validate_angle_terms',
     'validate_motor_command',
 ]
@@ -101,6 +100,54 @@ def declare_platform_parameters(node, defaults=None):
     for key in PARAMETER_SCHEMA:
         node.declare_parameter(key, float(values[key]), _platform_descriptor(key))
     return params_from_node(node)
+
+
+def declare_board_parameters(node, defaults=None):
+    """
+    Declare the motor board's settings as parameters ``board.<name>``; return the BoardConfig.
+
+    One descriptor per :class:`~vibrobot_ros.board.config.BoardConfig` field
+    (unit, meaning, range); defaults from ``defaults`` or the shipped
+    ``config/platform.yaml`` (its ``board:`` section).  The simulator, the
+    driver, the planner and the bridge declare the same names, so one
+    parameter file sets them all.  ValueError (naming the setting) for
+    invalid values.
+    """
+    from ..board.config import BoardConfig, load_board_config
+    if defaults is None:
+        defaults = load_board_config()
+    for name, value in defaults.as_dict().items():
+        low, high, low_inclusive, unit, text = BoardConfig.RANGES[name]
+        left = '[' if low_inclusive else '('
+        node.declare_parameter(f'board.{name}', float(value), double_descriptor(
+            f'motor board: {text} [{unit}]; allowed {left}{low:g}, {high:g}]', low, high))
+    return board_config_from_node(node)
+
+
+def board_config_from_node(node, changes=None):
+    """Read the ``board.<name>`` parameters (with ``changes`` name -> value); a BoardConfig."""
+    from ..board.config import BoardConfig
+    values = {name: node.get_parameter(f'board.{name}').value
+              for name in BoardConfig.RANGES}
+    values.update(changes or {})
+    return BoardConfig(**values)
+
+
+def check_board_update(node, parameters):
+    """
+    Validate a change of ``board.<name>`` parameters; return ``(ok, reason, config)``.
+
+    ``config`` is the new BoardConfig (None if no board setting changes, or
+    on failure).
+    """
+    changes = {p.name[len('board.'):]: p.value for p in parameters
+               if p.name.startswith('board.')}
+    if not changes:
+        return True, '', None
+    try:
+        return True, '', board_config_from_node(node, changes)
+    except (TypeError, ValueError) as exc:
+        return False, str(exc), None
 
 
 def params_from_node(node):
@@ -248,19 +295,6 @@ def validate_angle_terms(msg):
                            f'voltages), got {values.tolist()}'), None, None
         terms.append(values)
     return True, '', terms[0], terms[1]
-
-
-def validate_angle_stop(msg):
-    """
-    Check the angle stop of a MotorCommand; return ``(ok, reason, spec)``.
-
-    ``spec``: ``(stop_sense, stop_motor, stop_angle)``, or None for no stop
-    (``stop_sense`` 0); see :mod:`vibrobot_ros.control.angle_stop`.  On
-    failure ``reason`` names the field.
-    """
-    spec, reason = check_stop_spec(getattr(msg, 'stop_sense', 0), getattr(msg, 'stop_motor', 0),
-                                   getattr(msg, 'stop_angle', 0.0))
-    return not reason, reason, spec
 
 
 def decode_motor_command(data):
