@@ -2,12 +2,12 @@
 Pose-feedback correction of an open-loop segment: what is left to do, as a new segment.
 
 Open-loop stepping (Sec. 8) counts motor revolutions and trusts the step
-model; the real platform ends off by what the model misses (the motors'
-speed jitter on a loaded computer, the steep step curve near omega_c, stop
-latencies).  The paper names closed-loop operation as the remedy (Sec. 8,
-Sec. 10).  Given the measured pose after a segment and the pose the segment
-asks for, :func:`correction_segment` returns the segment that closes the gap
-(a translation back or forth in the body frame of the measured pose, or a
+model; a real platform ends off by what the model misses (friction that is
+not uniform, an inertia that is not symmetric, motors that differ).  The
+paper names closed-loop operation as the remedy (Sec. 8, Sec. 10).  Given
+the measured pose after a segment and the pose the segment asks for,
+:func:`correction_segment` returns the segment that closes the gap (a
+translation back or forth in the body frame of the measured pose, or a
 rotation either way), or None when the gap is within the threshold or within
 one step, which no stepping can resolve.  Planning and execution of the
 correction are the ordinary ones (:func:`~.planner.plan_path`); a few passes

@@ -273,7 +273,7 @@ def _segment_limit(segment, max_step, rng, index):
     return limit, notes
 
 
-def _plan_segment(params, index, segment, max_step, margin, lateral_tol):
+def _plan_segment(params, index, segment, max_step, margin, lateral_tol, lateral_fraction):
     kind = segment.motion_kind
     rng = locomotion_range(params, kind, margin)
     target = segment.target
@@ -290,7 +290,8 @@ def _plan_segment(params, index, segment, max_step, margin, lateral_tol):
         blocks = (_block(params, index, primitive, step, n, margin),)
     else:
         blocks = _translation_blocks(params, index, segment, limit, rng, margin,
-                                     lateral_tol or limit)
+                                     max(lateral_tol or limit,
+                                         lateral_fraction * segment.distance))
     planned = tuple(sum(b.delta[k] for b in blocks) for k in range(3))
     end_error = math.dist(planned, target) + sum(
         abs(b.residual) * b.step * b.cycles for b in blocks)
@@ -374,7 +375,8 @@ def _alternate(na, p, nb, q, tol):
         which = 1 - which
 
 
-def plan_path(params, segments, max_step=0.0, margin=DEFAULT_SPEED_MARGIN, lateral_tol=0.0):
+def plan_path(params, segments, max_step=0.0, margin=DEFAULT_SPEED_MARGIN, lateral_tol=0.0,
+              lateral_fraction=0.0):
     """
     Plan a path: return a :class:`Plan` with the blocks of every segment.
 
@@ -383,13 +385,19 @@ def plan_path(params, segments, max_step=0.0, margin=DEFAULT_SPEED_MARGIN, later
     ``margin``: omega_max below omega_tip / omega_hop (the driver's
     ``speed_margin``); ``lateral_tol`` [m]: how far a decomposed translation
     may stray from its straight line at block ends (0 = one step, the
-    segment's step limit; larger means fewer, longer blocks).  ValueError
-    (naming the segment) for bad input.
+    segment's step limit; larger means fewer, longer blocks);
+    ``lateral_fraction`` [-]: at least this fraction of a segment's length
+    (every block start costs a synchronous start and a spin-up, so a
+    decomposed direction wants few, long blocks).  ValueError (naming the
+    segment) for bad input.
     """
     max_step = _check_max_step(max_step)
     lateral_tol = _number(lateral_tol, 'lateral_tol')
     if lateral_tol < 0.0:
         raise ValueError(f'lateral_tol = {lateral_tol!r} m must be >= 0 (0 = one step)')
+    lateral_fraction = _number(lateral_fraction, 'lateral_fraction')
+    if not 0.0 <= lateral_fraction <= 1.0:
+        raise ValueError(f'lateral_fraction = {lateral_fraction!r} must be in [0, 1]')
     as_platform(params)  # TypeError early for a wrong object
     try:
         segments = tuple(segments)
@@ -400,7 +408,8 @@ def plan_path(params, segments, max_step=0.0, margin=DEFAULT_SPEED_MARGIN, later
         if not isinstance(segment, Segment):
             raise ValueError(f'segment {index}: expected a Segment, got {segment!r}')
         try:
-            plan = _plan_segment(params, index, segment, max_step, margin, lateral_tol)
+            plan = _plan_segment(params, index, segment, max_step, margin, lateral_tol,
+                                 lateral_fraction)
         except InfeasibleStep:
             raise
         except ValueError as exc:

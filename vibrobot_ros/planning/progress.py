@@ -1,0 +1,142 @@
+"""
+Following a program on the board: progress, faults, and the poses at the segment ends (ROS-free).
+
+The planner node sends a whole :class:`~.programs.PathProgram` at once and
+then only listens: :class:`ProgramTracker` takes the board's status reports
+(:class:`~vibrobot_ros.board.status.BoardStatus`) and the platform's poses
+(``odom``), and says how far the program is, whether it failed and why, and
+where the platform came to rest after each segment and at the end.  A pose
+counts as "at rest" once it is stamped at or after the board's report that a
+segment's last block is done (its motors are at rest) and the platform's
+speed is zero -- stamps are simulation time in the simulator, so the poses
+are the same however late the messages arrive.  (A pose sensor with no
+twist counts as at rest.)
+"""
+
+from dataclasses import dataclass
+import math
+
+from ..board.status import (
+    EV_ACCEPTED, EV_BLOCK_DONE, EV_FAULT, EV_PROGRAM_DONE, EV_REJECTED, EV_STATE, EV_STOPPED,
+    FAULTS, ST_FAULT, ST_IDLE,
+)
+
+__all__ = ['ProgramTracker', 'REST_SPEED', 'TrackedPose']
+
+#: A platform slower than this counts as at rest [m/s and rad/s].
+REST_SPEED = 1e-9
+
+
+@dataclass(frozen=True)
+class TrackedPose:
+    """A pose at a time: world (x, y, psi) [m, m, rad], stamp [s], speed (|v|, |w|)."""
+
+    t: float
+    pose: tuple
+    speed: tuple = (0.0, 0.0)
+
+    @property
+    def at_rest(self):
+        """True when the platform does not move."""
+        return self.speed[0] <= REST_SPEED and self.speed[1] <= REST_SPEED
+
+
+class ProgramTracker:
+    """
+    Progress of one program on the board (see the module docstring).
+
+    ``path_program``: the :class:`~.programs.PathProgram` sent; feed
+    :meth:`status` with every board report and :meth:`pose` with every pose.
+    """
+
+    def __init__(self, path_program):
+        self.path = path_program
+        self.program_id = path_program.program.program_id
+        self.accepted = False
+        self.finished = False       # done, failed or stopped
+        self.failed = ''            # the reason, if the board failed or refused it
+        self.stopped = False
+        self.blocks_done = 0
+        self.block_index = -1
+        self.revolutions = 0.0      # of the current block
+        self.latest = None          # newest TrackedPose
+        self.done_t = None          # board time of PROGRAM_DONE
+        self.final = None           # TrackedPose at rest after the program
+        self._segment_end_t = {}    # segment index -> board time its last block was done
+        self.segment_end = {}       # segment index -> TrackedPose at rest after it
+        self._last_of = {s.last_block: s.index for s in path_program.segments
+                         if s.last_block >= 0}
+        self._revs = [b.revolutions for b in path_program.program.blocks]
+
+    # -- inputs ----------------------------------------------------------------------------
+    def status(self, report):
+        """Take a board report (:class:`~vibrobot_ros.board.status.BoardStatus`)."""
+        if report.program_id != self.program_id:
+            if self.accepted and report.event == EV_ACCEPTED:
+                # another program replaced ours on the board
+                self._finish(f'replaced on the board by program {report.program_id}')
+            return
+        if report.event == EV_ACCEPTED:
+            self.accepted = True
+        if not self.accepted or self.finished:
+            return
+        self.block_index = report.block_index
+        self.blocks_done = report.blocks_done
+        self.revolutions = report.revolutions
+        if report.event == EV_REJECTED:
+            self._finish(f'the board refused program {self.program_id}: {report.message}')
+        elif report.event == EV_FAULT or report.state == ST_FAULT:
+            self._finish(f'board fault {FAULTS[report.fault]}: {report.message}')
+        elif report.event == EV_BLOCK_DONE:
+            done = report.blocks_done - 1
+            if done in self._last_of:
+                self._segment_end_t[self._last_of[done]] = report.t
+        elif report.event == EV_PROGRAM_DONE:
+            self.done_t = report.t
+            self.finished = True
+        elif report.event == EV_STOPPED:
+            self.stopped = True
+        elif report.event == EV_STATE and report.state == ST_IDLE and self.stopped:
+            self.done_t = report.t
+            self.finished = True
+        self._match_poses()
+
+    def pose(self, tracked):
+        """Take a :class:`TrackedPose` (from odom)."""
+        self.latest = tracked
+        self._match_poses()
+
+    def _finish(self, reason):
+        self.failed = reason
+        self.finished = True
+
+    def _match_poses(self):
+        pose = self.latest
+        if pose is None or not pose.at_rest:
+            return
+        for index, t in list(self._segment_end_t.items()):
+            if pose.t >= t:
+                self.segment_end[index] = pose
+                del self._segment_end_t[index]
+        if self.done_t is not None and self.final is None and pose.t >= self.done_t:
+            self.final = pose
+
+    # -- answers ---------------------------------------------------------------------------
+    @property
+    def complete(self):
+        """True once finished and the pose at rest after it is known (or it failed)."""
+        return self.finished and (self.final is not None or bool(self.failed))
+
+    @property
+    def revolutions_done(self):
+        """Revolutions of the program done so far (whole blocks plus the current one)."""
+        done = sum(self._revs[:self.blocks_done])
+        current = self.revolutions if self.blocks_done < len(self._revs) and \
+            self.block_index == self.blocks_done else 0.0
+        return int(done + max(0.0, math.floor(current)))
+
+    @property
+    def segment_index(self):
+        """Index of the segment running (the last one once done)."""
+        index = self.path.segment_of_block(max(self.block_index, 0))
+        return max(index, 0)
