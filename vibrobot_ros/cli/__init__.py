@@ -2,7 +2,8 @@
 The ``vibrobot`` command line: one console script with subcommands.
 
 Every subcommand accepts ``--config FILE`` and ``--set KEY=VALUE``
-(repeatable) to override the platform parameters.  Errors in the arguments or
+(repeatable) to override the platform parameters, and ``--set
+board.NAME=VALUE`` for the motor board's settings (``board:`` in the file).  Errors in the arguments or
 parameters print one line naming the argument and exit with status 2; they
 never print a traceback.
 """
@@ -11,6 +12,7 @@ import argparse
 import importlib
 import sys
 
+from ..board.config import load_board_config
 from ..params import load_params
 
 __all__ = ['main', 'SUBCOMMANDS']
@@ -39,8 +41,8 @@ def _common_parser():
     group.add_argument('--config', metavar='FILE', default=None,
                        help='parameter YAML (default: the shipped config/platform.yaml)')
     group.add_argument('--set', dest='overrides', metavar='KEY=VALUE', action='append',
-                       default=[], help='override one parameter, e.g. --set mu=0.4 '
-                       '(repeatable)')
+                       default=[], help='override one parameter, e.g. --set mu=0.4 or '
+                       '--set board.rate_hz=2000 (repeatable)')
     return common
 
 
@@ -69,7 +71,9 @@ def main(argv=None):
     if not hasattr(args, 'run'):
         parser.error(f'{args.command}: not available in this installation')
     try:
-        params = load_params(args.config, args.overrides)
+        board = [o for o in args.overrides if o.strip().startswith('board.')]
+        params = load_params(args.config, [o for o in args.overrides if o not in board])
+        args.board_config = load_board_config(args.config, _board_overrides(board))
         status = args.run(args, params)
     except (ValueError, FileNotFoundError) as exc:
         print(f'vibrobot {args.command}: error: {exc}', file=sys.stderr)
@@ -78,6 +82,20 @@ def main(argv=None):
         print(f'vibrobot {args.command}: interrupted', file=sys.stderr)
         return 130
     return 0 if status is None else status
+
+
+def _board_overrides(items):
+    """Parse ``board.NAME=VALUE`` overrides into (name, float) pairs (ValueError if bad)."""
+    out = []
+    for text in items:
+        key, sep, raw = text.partition('=')
+        if not sep:
+            raise ValueError(f'--set expects KEY=VALUE, got {text!r}')
+        try:
+            out.append((key.strip()[len('board.'):], float(raw)))
+        except ValueError:
+            raise ValueError(f'--set {key.strip()}: {raw!r} is not a number') from None
+    return out
 
 
 if __name__ == '__main__':

@@ -1,4 +1,4 @@
-"""The demo's ROS side: a FollowPath action client that also watches /odom and /clock."""
+"""The demo's ROS side: a FollowPath action client that also watches odom for progress."""
 
 import math
 import time
@@ -12,8 +12,9 @@ from rclpy.serialization import deserialize_message
 from vibrobot_interfaces.action import FollowPath
 from vibrobot_interfaces.msg import PathSegment
 
-from ..nodes.common import DEFAULT_QOS
-from ..nodes.planner import yaw_of
+from ..nodes.common import DEFAULT_QOS, seconds_of, yaw_of
+from ..planning import pose_error
+from ..planning.programs import segment_targets
 
 __all__ = ['DemoClient']
 
@@ -25,7 +26,7 @@ def _pose_dict(pose):
 
 
 class DemoClient:
-    """Send one path goal, follow its feedback and the pose, and report per segment."""
+    """Send one path goal, follow its feedback, and report per segment from the result."""
 
     def __init__(self, segments, max_step):
         self._segments = list(segments)
@@ -35,15 +36,14 @@ class DemoClient:
         self._node = Node('vibrobot_demo', context=self._context)
         self._executor = SingleThreadedExecutor(context=self._context)
         self._executor.add_node(self._node)
-        self._client = ActionClient(self._node, FollowPath, '/follow_path')
-        # ~1 kHz: kept serialized, decoded when read (decoding each loads the machine)
-        self._odom_sub = self._node.create_subscription(Odometry, '/odom', self._on_odom,
+        self._client = ActionClient(self._node, FollowPath, 'follow_path')
+        # kept serialized, decoded when read
+        self._odom_sub = self._node.create_subscription(Odometry, 'odom', self._on_odom,
                                                         DEFAULT_QOS, raw=True)
         self._odom_raw = None
         self._latest = (None, None)  # newest decoded (x, y, psi), its sim time [s]
-        self._first = None           # (sim time, wall time) at goal start
+        self._first = None           # (sim time, wall time, pose) at goal start
         self._feedback = None
-        self._boundaries = {}        # segment index -> pose when it started
         self._goal_handle = None
         self._result = None
         self._status = None
@@ -58,12 +58,12 @@ class DemoClient:
             msg = deserialize_message(data, Odometry)
             p = msg.pose.pose
             self._latest = ((p.position.x, p.position.y, yaw_of(p.orientation)),
-                            msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec)
+                            seconds_of(msg.header.stamp))
         return self._latest
 
     @property
     def _pose(self):
-        """Newest pose (x, y, psi) from /odom, or None."""
+        """Newest pose (x, y, psi) from odom, or None."""
         return self._decoded()[0]
 
     @property
@@ -91,7 +91,7 @@ class DemoClient:
 
     # -- start-up ------------------------------------------------------------------------------
     def wait_ready(self, group, timeout, interrupted):
-        """Wait for the action server, /odom, and the recorder's subscription to /odom."""
+        """Wait for the action server, odom, and the recorder's subscription to odom."""
         end = time.monotonic() + timeout
         while True:
             self.spin(0.1)
@@ -107,7 +107,7 @@ class DemoClient:
                 raise KeyboardInterrupt
             if time.monotonic() > end:
                 raise RuntimeError(f'the nodes were not ready after {timeout:g} s (action '
-                                   f'server: {self._client.server_is_ready()}, /odom: '
+                                   f'server: {self._client.server_is_ready()}, odom: '
                                    f'{self._pose is not None}, recorder: {recorder})')
 
     # -- the goal ---------------------------------------------------------------------------------
@@ -118,8 +118,7 @@ class DemoClient:
             goal.segments.append(PathSegment(kind=_KINDS[s.kind], distance=s.distance,
                                              direction=s.direction, angle=s.angle,
                                              step_size=s.step_size))
-        self._first = (self._stamp, time.monotonic())
-        self._boundaries[0] = self._pose
+        self._first = (self._stamp, time.monotonic(), self._pose)
         future = self._client.send_goal_async(goal, feedback_callback=self._on_feedback)
         while not future.done():
             self.spin(0.1)
@@ -129,11 +128,7 @@ class DemoClient:
         self._result_future = self._goal_handle.get_result_async()
 
     def _on_feedback(self, msg):
-        fb = msg.feedback
-        self._feedback = fb
-        if fb.segment_index not in self._boundaries and self._pose is not None:
-            for i in range(1, fb.segment_index + 1):
-                self._boundaries.setdefault(i, self._pose)
+        self._feedback = msg.feedback
 
     @property
     def finished(self):
@@ -150,50 +145,53 @@ class DemoClient:
             self._goal_handle.cancel_goal_async()
 
     def progress_line(self, n_segments):
-        """One line: segment, cycles, sim time, real-time factor."""
+        """One line: segment, revolutions, sim time, real-time factor."""
         fb = self._feedback
         if fb is None or self._stamp is None or self._first[0] is None:
             return 'waiting for the first feedback ...'
         sim = self._stamp - self._first[0]
         wall = time.monotonic() - self._first[1]
-        return (f'segment {fb.segment_index + 1}/{n_segments}  cycles {fb.cycles_done}/'
+        return (f'segment {fb.segment_index + 1}/{n_segments}  revolutions {fb.cycles_done}/'
                 f'{fb.cycles_total}  sim {sim:.3f} s  real-time factor {sim / wall:.2f}  '
                 f'x {fb.x * 1e6:.2f} um  y {fb.y * 1e6:.2f} um  psi {fb.psi * 1e3:.3f} mrad')
 
-    def final_pose(self):
-        """Return the newest pose after the nodes stopped, as summary.json's final_pose."""
-        self.spin_for(0.3)
-        pose = self._pose
-        self.close()
-        return _pose_dict(pose)
-
     def report(self, plan, wall_duration):
-        """Return the summary data: per segment target vs achieved, totals."""
+        """Return the summary data: per segment target vs achieved, the final pose, totals."""
         result = self._result
-        end_pose = self._pose
+        start = self._first[2] if self._first else (0.0, 0.0, 0.0)
+        ends = list(zip(result.segment_x, result.segment_y, result.segment_psi))
         segments = []
+        seg_start = start
         for i, (seg, sp) in enumerate(zip(self._segments, plan.segments)):
-            start = self._boundaries.get(i)
-            stop = self._boundaries.get(i + 1, end_pose)
+            end = ends[i] if i < len(ends) and not math.isnan(ends[i][0]) else None
             if seg.kind == 'translate':
                 target = seg.distance
-                if start is None or stop is None:
-                    achieved = 0.0
-                else:
-                    dx, dy = stop[0] - start[0], stop[1] - start[1]
-                    heading = start[2] + seg.direction
-                    achieved = dx * math.cos(heading) + dy * math.sin(heading)
+                achieved = math.nan
+                if end is not None:
+                    heading = seg_start[2] + seg.direction
+                    achieved = ((end[0] - seg_start[0]) * math.cos(heading)
+                                + (end[1] - seg_start[1]) * math.sin(heading))
             else:
                 target = seg.angle
-                achieved = 0.0 if start is None or stop is None else stop[2] - start[2]
+                achieved = end[2] - seg_start[2] if end is not None else math.nan
             segments.append({'kind': seg.kind, 'target': target, 'achieved': achieved,
+                             'end_pose': _pose_dict(end) if end is not None else None,
                              'steps': int(sp.steps), 'step_size': float(sp.step_size),
                              'notes': list(sp.notes)})
+            if end is not None:
+                seg_start = end
+        target = segment_targets(plan.segments, start)[-1] if plan.segments else start
+        final = (result.x, result.y, result.psi)
         sim = (self._stamp - self._first[0]) if self._stamp is not None else 0.0
         return {
             'segments': segments,
             'success': bool(result.success),
             'message': result.message,
+            'start_pose': _pose_dict(start),
+            'final_pose': _pose_dict(final),
+            'target_pose': _pose_dict(target),
+            'final_error_m': pose_error('translate', final, target),
+            'final_error_rad': pose_error('rotate', final, target),
             'error_m': result.error_m,
             'error_rad': result.error_rad,
             'cycles': int(self._feedback.cycles_done) if self._feedback else 0,

@@ -49,7 +49,7 @@ def run(args, params):
     os.makedirs(log_dir, exist_ok=True)
     params_file = os.path.join(log_dir, 'params.yaml')
     from .demo import write_params
-    write_params(params_file, params)
+    write_params(params_file, params, args.board_config)
     stop = []
     old = {s: signal.signal(s, lambda signum, frame: stop.append(signum))
            for s in (signal.SIGINT, signal.SIGTERM)}

@@ -29,15 +29,13 @@ import time
 import yaml
 
 from .processes import node_environment, ProcessGroup
-from ..params import PARAMETER_SCHEMA
+from ..params import BOARD_SECTION, PARAMETER_SCHEMA
 
 __all__ = ['add_parser', 'run', 'write_params']
 
 DEFAULT_PATH = 'paper_path.yaml'
 PROGRESS_PERIOD_S = 1.0
 STARTUP_TIMEOUT_S = 90.0
-#: Niceness the demo client adds to itself once the nodes run (it is not time-critical).
-DEMO_CLIENT_NICE = 10
 
 
 def add_parser(subparsers, common):
@@ -65,9 +63,11 @@ def _config_file(name):
     return os.path.join(os.path.dirname(default_config_path()), name)
 
 
-def write_params(path, params):
-    """Write ``params`` as a ROS 2 parameter file (every node reads the same values)."""
+def write_params(path, params, board_config=None):
+    """Write ``params`` (and the board's settings) as a ROS 2 parameter file for every node."""
     values = {k: float(v) for k, v in params.as_dict().items() if k in PARAMETER_SCHEMA}
+    if board_config is not None:
+        values[BOARD_SECTION] = {k: float(v) for k, v in board_config.as_dict().items()}
     with open(path, 'w', encoding='utf-8') as f:
         f.write('# Parameters of this demo run (ROS 2 parameter file).\n')
         yaml.safe_dump({'/**': {'ros__parameters': values}}, f, sort_keys=True)
@@ -94,7 +94,7 @@ def run(args, params):
         raise ValueError(f'-o {out}: already holds a recording; choose a new folder')
     os.makedirs(out, exist_ok=True)
     params_file = os.path.join(out, 'params.yaml')
-    write_params(params_file, params)
+    write_params(params_file, params, args.board_config)
     print(f'vibrobot demo: {len(segments)} segments from {path_file}, '
           f'{plan.total_cycles} motor cycles planned; output {out}', flush=True)
     for note in _plan_notes(plan):
@@ -117,34 +117,16 @@ def run(args, params):
             '-p', f'real_time_factor:={args.real_time_factor}'])
         group.start_node('driver', common)
         group.start_node('planner', common)
-        _yield_to_the_nodes()
         report = _run_goal(env, group, segments, plan, max_step, args.timeout, interrupted)
     finally:
         # Nodes first (their last messages are recorded), the recorder last.
         for name in ('planner', 'driver', 'simulator'):
             group.stop(name)
-        if report is not None:
-            report['final_pose'] = report.pop('_final_pose_after_stop')()
         group.stop('recorder')
         group.stop()
         for s, handler in old.items():
             signal.signal(s, handler)
     return _write_outputs(out, report, interrupted, params)
-
-
-def _yield_to_the_nodes():
-    """
-    Lower this process's scheduling priority (nice +DEMO_CLIENT_NICE), after the nodes started.
-
-    The demo's own client only prints progress and takes the final pose; the five
-    processes want more than two cores, and a planner starved for up to 1.3 s (measured)
-    decides its stop angles too late.  The nodes keep their priority (started before);
-    where lowering is not allowed, nothing changes.
-    """
-    try:
-        os.nice(DEMO_CLIENT_NICE)
-    except OSError:
-        pass
 
 
 def _plan_notes(plan):
@@ -182,14 +164,11 @@ def _run_goal(env, group, segments, plan, max_step, timeout, interrupted):
             if time.monotonic() - last_print >= PROGRESS_PERIOD_S:
                 last_print = time.monotonic()
                 print(client.progress_line(len(segments)), flush=True)
-        client.spin_for(0.5)  # the last /odom messages
         report = client.report(plan, time.monotonic() - start_wall)
-        report['_final_pose_after_stop'] = client.final_pose
         report['cancelled'] = cancelled
         return report
-    except BaseException:
+    finally:
         client.close()
-        raise
 
 
 def _write_outputs(out, report, interrupted, params):
@@ -222,9 +201,13 @@ def _write_outputs(out, report, interrupted, params):
     print(f'wrote {summary_path}\nrecording: {recording}')
     if interrupted:
         return 130
-    # The path ran to its end (the table says how well): 0; stopped early (tipped, no
-    # progress, aborted): 1.
-    return 0 if report['message'].startswith('done') else 1
+    # 0 only when the planner says the goal succeeded: the program ran to its end and the
+    # final pose is within its tolerances; otherwise 1, with the reason printed above.
+    if not report['success']:
+        print(f'vibrobot demo: the path did not succeed: {report["message"]}',
+              file=sys.stderr)
+        return 1
+    return 0
 
 
 def _format_table(report):
@@ -240,9 +223,14 @@ def _format_table(report):
                      str(s['steps']), f'{s["step_size"] * scale:.4g} {unit}'))
     widths = [max(len(r[i]) for r in rows) for i in range(len(rows[0]))]
     lines = ['  '.join(c.rjust(w) for c, w in zip(r, widths)) for r in rows]
-    p = report['final_pose']
+    p, q = report['final_pose'], report['target_pose']
     lines.append(f'final pose: x {p["x_m"] * 1e6:.3f} um, y {p["y_m"] * 1e6:.3f} um, '
-                 f'psi {p["psi_rad"] * 1e3:.4f} mrad; sim time {report["sim_duration_s"]:.3f}'
-                 f' s in {report["wall_duration_s"]:.1f} s wall (real-time factor '
-                 f'{report["real_time_factor"]:.2f}); {report["message"]}')
+                 f'psi {p["psi_rad"] * 1e3:.4f} mrad; target x {q["x_m"] * 1e6:.3f} um, '
+                 f'y {q["y_m"] * 1e6:.3f} um, psi {q["psi_rad"] * 1e3:.4f} mrad; error '
+                 f'{report["final_error_m"] * 1e6:.3f} um, '
+                 f'{report["final_error_rad"] * 1e3:.4f} mrad')
+    lines.append(f'sim time {report["sim_duration_s"]:.3f} s in '
+                 f'{report["wall_duration_s"]:.1f} s wall (real-time factor '
+                 f'{report["real_time_factor"]:.2f}); '
+                 f'{"success" if report["success"] else "FAILED"}: {report["message"]}')
     return '\n'.join(lines)

@@ -11,7 +11,7 @@ in words naming the field.
 
 from rclpy.serialization import deserialize_message, serialize_message
 
-from .common import stamp_from_seconds, subnormal_reason
+from .common import seconds_of, stamp_from_seconds, subnormal_reason
 from ..board.program import Block, MAX_BLOCKS, Program
 from ..board.status import BoardStatus
 
@@ -125,9 +125,9 @@ def status_to_msg(status, msg=None):
 
 def status_from_msg(msg):
     """Return the :class:`BoardStatus` of a received ``BoardStatus`` message."""
-    t = msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
     return BoardStatus(
-        t=t, state=int(msg.state), fault=int(msg.fault), event=int(msg.event),
+        t=seconds_of(msg.header.stamp), state=int(msg.state), fault=int(msg.fault),
+        event=int(msg.event),
         program_id=int(msg.program_id), block_index=int(msg.block_index),
         block_id=int(msg.block_id), blocks_done=int(msg.blocks_done),
         blocks_total=int(msg.blocks_total), revolutions=float(msg.revolutions),

@@ -35,9 +35,9 @@ __all__ = [
     'board_config_from_node', 'check_board_update', 'command_limit_reason',
     'decode_motor_command', 'declare_board_parameters', 'declare_platform_parameters',
     'double_descriptor', 'params_from_node',
-    'run_until_signal', 'stamp_from_seconds', 'StopRequest', 'subnormal_reason',
+    'run_until_signal', 'seconds_of', 'stamp_from_seconds', 'StopRequest', 'subnormal_reason',
     'validate_angle_terms',
-    'validate_motor_command',
+    'validate_motor_command', 'yaw_of',
 ]
 
 #: Joint / motor names in the order of MotorCommand.value (D, E, F).
@@ -317,6 +317,16 @@ def decode_motor_command(data):
         return None, (f'{extra} bytes after the last field (more than 3 entries?); field '
                       "'value' (and 'sin_term', 'cos_term') must be float64[3]")
     return msg, ''
+
+
+def yaw_of(q):
+    """Yaw [rad] of a ``geometry_msgs/Quaternion`` (rotation about z, REP-103)."""
+    return math.atan2(2.0 * (q.w * q.z + q.x * q.y), 1.0 - 2.0 * (q.y * q.y + q.z * q.z))
+
+
+def seconds_of(stamp):
+    """Seconds of a ``builtin_interfaces/Time``."""
+    return stamp.sec + 1e-9 * stamp.nanosec
 
 
 def stamp_from_seconds(seconds):

@@ -62,6 +62,7 @@ from .board_messages import program_to_msg, status_from_msg
 from .common import (
     check_board_update, check_platform_update, declare_board_parameters,
     declare_platform_parameters, DEFAULT_QOS, double_descriptor, run_until_signal,
+    seconds_of, yaw_of,
 )
 from ..planning import plan_path, plan_step_command, pose_error, Segment
 from ..planning.block_model import BlockModel
@@ -179,12 +180,10 @@ class PlannerNode(Node):
     # -- inputs ------------------------------------------------------------------------
     def odom_callback(self, msg):
         """Keep the newest pose; it also ends jobs waiting for the platform at rest."""
-        q = msg.pose.pose.orientation
-        psi = 2.0 * math.atan2(q.z, q.w)
+        psi = yaw_of(msg.pose.pose.orientation)
         p = msg.pose.pose.position
         tw = msg.twist.twist
-        stamp = msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
-        self._pose = TrackedPose(stamp, (p.x, p.y, psi),
+        self._pose = TrackedPose(seconds_of(msg.header.stamp), (p.x, p.y, psi),
                                  (math.hypot(tw.linear.x, tw.linear.y), abs(tw.angular.z)))
         job = self._job
         if job is not None:
