@@ -3,9 +3,9 @@ The ``vibrobot`` command line: one console script with subcommands.
 
 Every subcommand accepts ``--config FILE`` and ``--set KEY=VALUE``
 (repeatable) to override the platform parameters, and ``--set
-board.NAME=VALUE`` for the motor board's settings (``board:`` in the file).  Errors in the arguments or
-parameters print one line naming the argument and exit with status 2; they
-never print a traceback.
+board.NAME=VALUE`` for the motor board's settings (``board:`` in the file).
+Errors in the arguments or parameters print one line naming the argument and
+exit with status 2; they never print a traceback.
 """
 
 import argparse
