@@ -56,4 +56,5 @@
       phase_fault: 0.5          # phase error beyond this while running: fault [rad]
       gravity_compensation: 1.0 # gain on the (R/k_T) m g r sin(theta) term (Eq. 11) [-]
       stopped_speed: 1.0        # below this a motor counts as stopped [rad/s]
-      status_rate_hz: 50.0      # periodic status reports [Hz, board clock]
+      status_rate_hz: 10.0      # periodic status reports [Hz, board clock]; every
+                                # event is reported at once as well

@@ -179,7 +179,7 @@ def test_a_held_motor_is_a_phase_lock_fault_and_the_block_is_aborted(params):
     assert fault.blocks_done == 0
     assert fault.t == pytest.approx(bs.config.sync_timeout, abs=2 * bs.dt)
     out = bs.board.output
-    assert out.volts == [0.0, 0.0, 0.0] and out.sin_term == [0.0, 0.0, 0.0]
+    assert out.volts.tolist() == [0.0, 0.0, 0.0] and out.sin_term.tolist() == [0.0, 0.0, 0.0]
     bs.run_until(bs.t + 0.5)
     assert bs.board.state == 'fault'       # the queue is gone: the D/F block never runs
     assert np.all(bs.sim.motor_speeds == 0.0)
@@ -263,13 +263,13 @@ def test_voltage_commands_pass_through_within_the_limits(params):
     assert board.command_voltages((1.1, 0.0, -1.1), (0.05, 0.0, 0.05)) == ''
     bs.run_ticks(3)
     assert board.state == 'voltage'
-    assert board.output.volts == [1.1, 0.0, -1.1]
-    assert board.output.sin_term == [0.05, 0.0, 0.05]
+    assert board.output.volts.tolist() == [1.1, 0.0, -1.1]
+    assert board.output.sin_term.tolist() == [0.05, 0.0, 0.05]
     reason = board.command_voltages((1.45, 0.0, -1.45), (0.1, 0.0, 0.0))
     assert 'peak voltage' in reason and '1.5 V' in reason
     reason = board.command_voltages((1.5, 0.0, -1.5))
     assert 'steady-state voltage' in reason and 'translation speed limit' in reason
-    assert board.output.volts == [1.1, 0.0, -1.1]   # the refused command changed nothing
+    assert board.output.volts.tolist() == [1.1, 0.0, -1.1]   # the refused command changed nothing
 
 
 def test_overspeed_is_a_fault(params):

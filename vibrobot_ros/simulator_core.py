@@ -60,8 +60,8 @@ class SimulatorCore:
     """
 
     def __init__(self, params, board_config, speed_source='dc', steps_per_cycle=24,
-                 pose=(0.0, 0.0, 0.0), publish_rate_hz=200.0, tf_rate_hz=100.0,
-                 leg_forces_rate_hz=100.0):
+                 pose=(0.0, 0.0, 0.0), publish_rate_hz=50.0, tf_rate_hz=50.0,
+                 leg_forces_rate_hz=50.0):
         self.bs = BoardSimulation(params, board_config, speed_source, steps_per_cycle,
                                   cycle_capacity=4 * REARM_REVOLUTIONS)
         self._monitor = RunModeMonitor()

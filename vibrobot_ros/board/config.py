@@ -58,7 +58,7 @@ class BoardConfig:
     phase_fault: float = 0.5
     gravity_compensation: float = 1.0
     stopped_speed: float = 1.0
-    status_rate_hz: float = 50.0
+    status_rate_hz: float = 10.0
 
     # name -> (low, high, low inclusive, unit, description for parameter descriptors)
     RANGES = {

@@ -21,7 +21,7 @@ the stop motor reaches the angle).
 
 Speed loop (a voltage-driven DC motor, Eq. 10-11).  Feed-forward
 ``voltage_for_speed`` (the steady state of Eq. 11) plus PI feedback on the
-revolution-averaged speed (:mod:`.speed_meter`).  The linearised motor is
+revolution-averaged speed (:func:`~._kernels.meter_add`).  The linearised motor is
 K / (tau_m s + 1) with K = (k_T/R) / (k_T^2/R + b) and tau_m = J / (k_T^2/R
 + b) (40 ms for Table 1); kp = (2 tau_m / tau_cl - 1) / K and ki = tau_m /
 (K tau_cl^2) put both closed-loop poles at -1/tau_cl (``tracking_time_
@@ -55,10 +55,12 @@ to 0 V, clear the queue and hold the board in FAULT until the next command.
 
 import math
 
+import numpy as np
+
+from . import _kernels as K
 from .config import BoardConfig
 from .limits import check_vector3, MOTORS, SpeedLimits
 from .program import Block, Program
-from .speed_meter import RevolutionSpeedMeter
 from .status import (
     BoardStatus, EV_ACCEPTED, EV_BLOCK_DONE, EV_BLOCK_STARTED, EV_FAULT, EV_PERIODIC,
     EV_PROGRAM_DONE, EV_REJECTED, EV_STATE, EV_STOPPED, FAULT_NONE, FAULT_OVERSPEED,
@@ -66,7 +68,7 @@ from .status import (
     ST_SYNC, ST_VOLTAGE, STATES,
 )
 from ..analysis.critical_speeds import omega_sl
-from ..physics.motor import gravity_compensation_voltage, time_constant, voltage_for_speed
+from ..physics.motor import gravity_compensation_voltage, time_constant
 
 __all__ = ['BoardOutput', 'MotorBoard', 'SPEED_SOURCES', 'SYNC_FRACTION']
 
@@ -96,20 +98,29 @@ class BoardOutput:
     """
     What the board drives until its next tick.
 
-    ``volts``, ``sin_term``, ``cos_term``: per motor D, E, F [V] (motor i gets
-    volts[i] + sin_term[i] sin(theta_i) + cos_term[i] cos(theta_i));
-    ``speeds``: the setpoints [rad/s] (what ideal speed sources run at);
-    ``stop``: the angle stop ``(sense, motor, angle)`` of the PWM stage, or
-    None (see :mod:`vibrobot_ros.physics.angle_stop`).
+    ``volts``, ``sin_term``, ``cos_term``: arrays (3,) per motor D, E, F [V]
+    (motor i gets volts[i] + sin_term[i] sin(theta_i) + cos_term[i]
+    cos(theta_i)); ``speeds``: the setpoints [rad/s] (what ideal speed
+    sources run at); ``stop``: the angle stop ``(sense, motor, angle)`` of the
+    PWM stage, or None (see :mod:`vibrobot_ros.physics.angle_stop`).  The
+    board updates the arrays in place at its next tick: copy what you keep.
     """
 
     __slots__ = ('volts', 'sin_term', 'cos_term', 'speeds', 'stop')
 
     def __init__(self):
-        self.volts = [0.0, 0.0, 0.0]
-        self.sin_term = [0.0, 0.0, 0.0]
-        self.cos_term = [0.0, 0.0, 0.0]
-        self.speeds = [0.0, 0.0, 0.0]
+        self.volts = np.zeros(3)
+        self.sin_term = np.zeros(3)
+        self.cos_term = np.zeros(3)
+        self.speeds = np.zeros(3)
+        self.stop = None
+
+    def zero(self):
+        """Every motor at 0 V (0 rad/s), no stop."""
+        self.volts[:] = 0.0
+        self.sin_term[:] = 0.0
+        self.cos_term[:] = 0.0
+        self.speeds[:] = 0.0
         self.stop = None
 
 
@@ -155,11 +166,15 @@ class MotorBoard:
         self.ki = tau_m / (gain * tau * tau)
         self._v_gravity = cfg.gravity_compensation * gravity_compensation_voltage(params)
         self._motor = motor
+        self._motor_args = (motor.c, motor.k_T, motor.R, motor.b)   # for the speed loop
 
     def reset(self):
         """Power-on state: idle, empty queue, no fault, board time 0."""
         self._k = 0
-        self._meter = RevolutionSpeedMeter(rate_hz=self.config.rate_hz)
+        # revolution-averaged speeds (_kernels.meter_add): 0.1 s of angle history
+        self._hist = np.zeros((max(4, int(math.ceil(0.1 * self.config.rate_hz)) + 2), 3))
+        self._meter_ints = np.zeros(5, dtype=np.int64)
+        self._avg = np.zeros(3)
         self._state = ST_IDLE
         self._fault = FAULT_NONE
         self._message = ''
@@ -177,10 +192,14 @@ class MotorBoard:
         self._host_k = 0               # tick of the last host message
         self._voltage_cmd = None       # (volts, sin, cos) of the VOLTAGE mode
         self._out = BoardOutput()
-        self._integral = [0.0, 0.0, 0.0]
-        self._setpoint = [0.0, 0.0, 0.0]
-        self._errors = [0.0, 0.0, 0.0]
-        self._prev_theta = None
+        self._integral = np.zeros(3)
+        self._setpoint = np.zeros(3)
+        self._errors = np.zeros(3)
+        self._slow = np.zeros(3)
+        self._omega = np.zeros(3)       # the block's speeds
+        self._group = np.zeros(3, dtype=np.int64)
+        self._prev_theta = np.zeros(3)
+        self._have_prev = False
         self._reports = []
         self._next_periodic = 0
         self._period_ticks = max(1, int(round(self.config.rate_hz / self.config.status_rate_hz)))
@@ -224,7 +243,7 @@ class MotorBoard:
     @property
     def speeds(self):
         """Revolution-averaged motor speeds [rad/s] (3,)."""
-        return list(self._meter.average)
+        return self._avg.tolist()
 
     @property
     def output(self):
@@ -234,7 +253,7 @@ class MotorBoard:
     @property
     def phase_errors(self):
         """Phase errors of the locked group [rad] (3,); 0 outside the group."""
-        return list(self._errors)
+        return self._errors.tolist()
 
     @property
     def busy(self):
@@ -249,9 +268,9 @@ class MotorBoard:
             program_id=self._program_id, block_index=self._block_index,
             block_id=block.block_id if block is not None else 0,
             blocks_done=self._blocks_done, blocks_total=self._blocks_total,
-            revolutions=self._revolutions, speed=tuple(self._meter.average),
-            setpoint=tuple(self._setpoint), voltage=tuple(self._out.volts),
-            phase_error=tuple(self._errors), message=self._message)
+            revolutions=self._revolutions, speed=tuple(self._avg.tolist()),
+            setpoint=tuple(self._setpoint.tolist()), voltage=tuple(self._out.volts.tolist()),
+            phase_error=tuple(self._errors.tolist()), message=self._message)
 
     def pop_reports(self):
         """Return the status reports made since the last call (oldest first)."""
@@ -324,8 +343,7 @@ class MotorBoard:
         if (self._state in (ST_SYNC, ST_RUN) and not self._queue and current is not None
                 and current.open_ended and self._program_id == 0
                 and current.senses() == block.senses() and current.group == block.group):
-            self._block = block   # same pattern: new speeds, same count and lock
-            self._block_limit = self.limits.speed_limit(block.pattern)
+            self._set_block(block)   # same pattern: new speeds, same count and lock
             self._clear_fault()
             return ''
         self._clear_fault()
@@ -431,15 +449,10 @@ class MotorBoard:
         self._report(EV_FAULT, message)
 
     def _zero_output(self):
-        out = self._out
-        out.volts = [0.0, 0.0, 0.0]
-        out.sin_term = [0.0, 0.0, 0.0]
-        out.cos_term = [0.0, 0.0, 0.0]
-        out.speeds = [0.0, 0.0, 0.0]
-        out.stop = None
-        self._setpoint = [0.0, 0.0, 0.0]
-        self._integral = [0.0, 0.0, 0.0]
-        self._errors = [0.0, 0.0, 0.0]
+        self._out.zero()
+        self._setpoint[:] = 0.0
+        self._integral[:] = 0.0
+        self._errors[:] = 0.0
 
     # -- the loop ------------------------------------------------------------------------
     def tick(self, theta, omega):
@@ -450,7 +463,9 @@ class MotorBoard:
         advances by one period.
         """
         t = self._k * self._dt
-        self._meter.add(theta, omega)
+        theta = np.asarray(theta, dtype=float)
+        K.meter_add(self._hist, self._meter_ints, self._avg, theta,
+                    np.asarray(omega, dtype=float), self._dt)
         state = self._state
         if state == ST_IDLE and self._queue:
             self._start_next(theta)
@@ -462,12 +477,12 @@ class MotorBoard:
             if self._state == ST_VOLTAGE:
                 volts, sin_term, cos_term = self._voltage_cmd
                 out = self._out
-                out.volts, out.sin_term, out.cos_term = list(volts), list(sin_term), list(
-                    cos_term)
+                out.volts[:], out.sin_term[:], out.cos_term[:] = volts, sin_term, cos_term
         elif state in (ST_COAST, ST_FAULT):
             if state == ST_COAST and self._stopped():
                 self._coasted()
-        self._prev_theta = list(theta)
+        self._prev_theta[:] = theta
+        self._have_prev = True
         self._k += 1
         if self._k >= self._next_periodic:
             self._next_periodic = self._k + self._period_ticks
@@ -475,8 +490,7 @@ class MotorBoard:
         return self._out
 
     def _stopped(self):
-        limit = self.config.stopped_speed
-        return all(abs(w) < limit for w in self._meter.average)
+        return float(np.max(np.abs(self._avg))) < self.config.stopped_speed
 
     def _coasted(self):
         """The motors are at rest after a cut: the block is done, start the next one."""
@@ -498,14 +512,13 @@ class MotorBoard:
 
     def _start_next(self, theta):
         block = self._queue.pop(0)
-        self._block = block
-        self._block_limit = self.limits.speed_limit(block.pattern)
+        self._set_block(block)
         self._block_index += 1
         self._block_k0 = self._k
         self._block_end_pending = False
         self._revolutions = 0.0
         self._stop_angle = None
-        self._integral = [0.0, 0.0, 0.0]
+        self._integral[:] = 0.0
         self._in_step_since = None
         if block.group:
             self._state = ST_SYNC
@@ -514,6 +527,14 @@ class MotorBoard:
             self._state = ST_RUN
             self._release(theta)
         self._report(EV_BLOCK_STARTED, block.describe())
+
+    def _set_block(self, block):
+        self._block = block
+        self._block_limit = self.limits.speed_limit(block.pattern)
+        self._omega[:] = block.omega
+        self._group[:] = 0
+        for i in block.group:
+            self._group[i] = 1
 
     def _release(self, theta):
         """Start counting at the reference motor's last zero phase crossing; set the stop."""
@@ -544,28 +565,21 @@ class MotorBoard:
         self._watchdog(t)
         if self._state == ST_FAULT:
             return
-        omega = block.omega
+        omega = self._omega
         ref, s = block.reference_motor, block.sense
         group = block.group
         syncing = self._state == ST_SYNC
-        avg = self._meter.average
+        avg = self._avg
+        slow = self._slow
         # phase lock: phase errors of the group, the leaders slow down
-        errors = self._errors
-        slow = [0.0, 0.0, 0.0]
         level = self.omega_sync if syncing else abs(omega[ref])
         if group:
-            phases = [(1.0 if omega[i] > 0.0 else -1.0) * theta[i] for i in group]
-            mean = math.atan2(sum(math.sin(p) for p in phases), sum(math.cos(p) for p in phases))
-            lag = -math.inf
-            for i, p in zip(group, phases):
-                errors[i] = _wrap(mean - p)
-                lag = max(lag, errors[i])
             authority = SYNC_AUTHORITY if syncing else cfg.phase_authority
-            for i in group:
-                slow[i] = min((lag - errors[i]) / cfg.phase_time_constant, authority * level)
-            worst = max(abs(errors[i]) for i in group)
+            worst = K.phase_lock(theta, omega, self._group, level, authority,
+                                 cfg.phase_time_constant, self._errors, slow)
         else:
             worst = 0.0
+            slow[:] = 0.0
         elapsed = (self._k - self._block_k0) * self._dt   # whole ticks: the same whenever
         if syncing:
             if worst <= cfg.sync_tolerance and self._sync_reached(group, avg):
@@ -577,15 +591,14 @@ class MotorBoard:
                     and (self._k - self._in_step_since) * self._dt >= SYNC_SETTLE_S):
                 # in step and steady: release at the reference motor's next zero crossing
                 prev = self._prev_theta
-                if prev is not None and math.floor(s * theta[ref] / _TWO_PI) > math.floor(
+                if self._have_prev and math.floor(s * theta[ref] / _TWO_PI) > math.floor(
                         s * prev[ref] / _TWO_PI):
                     self._state = ST_RUN
                     syncing = False
                     self._release(theta)
                     self._report(EV_STATE, f'block {self._block_index}: in step, released')
                     level = abs(omega[ref])
-                    for i in group:
-                        slow[i] = min(slow[i], cfg.phase_authority * level)
+                    np.minimum(slow, cfg.phase_authority * level, out=slow)
             elif elapsed >= cfg.sync_timeout:
                 self._fail(FAULT_PHASE_LOCK, self._phase_message(
                     f'phase lock: group {"".join(MOTORS[i] for i in group)} not in step '
@@ -598,12 +611,12 @@ class MotorBoard:
                     f'by {worst:.3f} rad (limit {cfg.phase_fault:g} rad)', group, avg))
                 return
             limit = self._block_limit
-            for i in range(3):
-                if abs(avg[i]) > OVERSPEED_FACTOR * limit:
-                    self._fail(FAULT_OVERSPEED, (
-                        f'overspeed: motor {MOTORS[i]} at {avg[i]:.6g} rad/s, above the '
-                        f'{block.pattern} speed limit {limit:.6g} rad/s'))
-                    return
+            fastest = int(np.argmax(np.abs(avg)))
+            if abs(avg[fastest]) > OVERSPEED_FACTOR * limit:
+                self._fail(FAULT_OVERSPEED, (
+                    f'overspeed: motor {MOTORS[fastest]} at {avg[fastest]:.6g} rad/s, above '
+                    f'the {block.pattern} speed limit {limit:.6g} rad/s'))
+                return
             a = s * theta[ref]
             self._revolutions = (a - self._origin) / _TWO_PI
             if self._stop_angle is not None and a >= self._stop_angle:
@@ -612,12 +625,12 @@ class MotorBoard:
                 self._zero_output()
                 self._out.stop = (s, ref, s * self._stop_angle)
                 return
-        for i in range(3):
-            if omega[i] != 0.0 and elapsed >= cfg.sync_timeout and abs(avg[i]) < \
-                    cfg.stopped_speed:
-                self._fail(FAULT_STALL, f'stall: motor {MOTORS[i]} driven for {elapsed:.2f} '
-                                        's but not turning')
-                return
+        if elapsed >= cfg.sync_timeout:
+            for i in range(3):
+                if omega[i] != 0.0 and abs(avg[i]) < cfg.stopped_speed:
+                    self._fail(FAULT_STALL, f'stall: motor {MOTORS[i]} driven for '
+                                            f'{elapsed:.2f} s but not turning')
+                    return
         setpoint = self._setpoint
         for i in range(3):
             w = omega[i]
@@ -626,7 +639,7 @@ class MotorBoard:
             else:
                 mag = min(abs(w), level) if syncing else abs(w)
                 setpoint[i] = math.copysign(mag - slow[i], w)
-        self._drive(block, slow)
+        self._drive()
         self._out.stop = None if self._stop_angle is None else (s, ref, s * self._stop_angle)
 
     def _sync_reached(self, group, avg):
@@ -638,45 +651,19 @@ class MotorBoard:
                  for i in group]
         return f'{head} ({"; ".join(parts)}); block aborted, motors stopped'
 
-    def _drive(self, block, slow):
+    def _drive(self):
         """
         The speed loop: setpoints to voltages (DC) or speeds (ideal sources).
 
-        ``slow``: the phase lock's slow-down of each motor [rad/s]; a slowed
-        motor gets the voltage cap of its slower speed limit, so the lock still
-        acts when the loop asks for more than the cap.
+        A motor the phase lock slows gets the voltage cap of its slower speed
+        limit, so the lock still acts when the loop asks for more than the cap
+        (:func:`~._kernels.speed_loop`).
         """
         out = self._out
-        setpoint = self._setpoint
+        out.speeds[:] = self._setpoint
         if self.speed_source == 'ideal':
-            out.speeds = list(setpoint)
-            out.volts = [0.0, 0.0, 0.0]
-            out.sin_term = [0.0, 0.0, 0.0]
             return
         cfg = self.config
-        motor = self._motor
-        avg = self._meter.average
-        limit = self._block_limit
-        vlim = cfg.voltage_limit
-        step = cfg.ramp_rate * self._dt
-        volts = out.volts
-        terms = out.sin_term
-        integral = self._integral
-        for i in range(3):
-            w = setpoint[i]
-            if w == 0.0:
-                volts[i] = 0.0
-                terms[i] = 0.0
-                integral[i] = 0.0
-                continue
-            error = w - avg[i]
-            desired = voltage_for_speed(motor, w) + self.kp * error + integral[i]
-            cap = min(vlim, voltage_for_speed(motor, max(limit - slow[i], 0.0)))
-            limited = max(-cap, min(cap, desired))
-            v = volts[i] + max(-step, min(step, limited - volts[i]))
-            # anti-windup: hold the integrator while the output is limited the way it pushes
-            if not (abs(desired - v) > 1e-12 and error * (desired - v) > 0.0):
-                integral[i] = max(-vlim, min(vlim, integral[i] + self.ki * error * self._dt))
-            volts[i] = v
-            terms[i] = min(self._v_gravity, max(vlim - abs(v), 0.0))
-        out.speeds = list(setpoint)
+        K.speed_loop(self._setpoint, self._avg, self._slow, out.volts, out.sin_term,
+                     self._integral, self.kp, self.ki, self._dt, cfg.ramp_rate * self._dt,
+                     cfg.voltage_limit, self._v_gravity, self._block_limit, *self._motor_args)

@@ -17,6 +17,8 @@ This is what the simulator node runs, and what the planner's block model
 
 import math
 
+import numpy as np
+
 from .config import BoardConfig
 from .firmware import MotorBoard
 from .limits import MOTORS
@@ -95,32 +97,25 @@ class BoardSimulation:
         """One board tick: sample, decide, apply, integrate one control period."""
         sim = self.sim
         y = sim._y
-        theta = [float(y[6]), float(y[7]), float(y[8])]
-        omega = [float(y[9]), float(y[10]), float(y[11])]
         t0 = self.board.t
-        out = self.board.tick(theta, omega)
+        out = self.board.tick(y[6:9], y[9:12])   # the angle sensors: exact at the tick
         stop = out.stop
         if stop != self._stop:
             sim.set_angle_stop(*(stop if stop is not None else (0,)))
             self._stop = stop
+        dead = self._dead
         if self.speed_source == 'ideal':
             speeds = out.speeds
-            if any(self._dead):
-                speeds = [0.0 if d else w for w, d in zip(speeds, self._dead)]
-            if speeds != self._last_speeds():
+            if any(dead):
+                speeds = np.where(dead, 0.0, speeds)
+            if not np.array_equal(speeds, y[9:12]):
                 sim.set_motor_speeds(speeds)
+        elif any(dead):
+            sim.drive(np.where(dead, 0.0, out.volts), np.where(dead, 0.0, out.sin_term),
+                      np.where(dead, 0.0, out.cos_term))
         else:
-            volts, sin_term, cos_term = out.volts, out.sin_term, out.cos_term
-            if any(self._dead):
-                volts = [0.0 if d else v for v, d in zip(volts, self._dead)]
-                sin_term = [0.0 if d else v for v, d in zip(sin_term, self._dead)]
-                cos_term = [0.0 if d else v for v, d in zip(cos_term, self._dead)]
-            sim.drive(volts, sin_term, cos_term)
+            sim.drive(out.volts, out.sin_term, out.cos_term)
         sim.advance_interval(t0, self._dt)
-
-    def _last_speeds(self):
-        y = self.sim._y
-        return [float(y[9]), float(y[10]), float(y[11])]
 
     def run_ticks(self, n):
         """Run ``n`` board ticks."""

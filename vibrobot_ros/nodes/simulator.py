@@ -140,13 +140,13 @@ class SimulatorNode(Node):
 
     # -- parameters --------------------------------------------------------------------
     def _declare_node_parameters(self):
-        self.declare_parameter('publish_rate_hz', 200.0, double_descriptor(
+        self.declare_parameter('publish_rate_hz', 50.0, double_descriptor(
             'rate of odom and joint_states (and /clock) [Hz, simulation time]; rounded so '
             'that a publish tick is a whole number of board ticks', 1.0, 10000.0))
-        self.declare_parameter('tf_rate_hz', 100.0, double_descriptor(
+        self.declare_parameter('tf_rate_hz', 50.0, double_descriptor(
             'rate of /tf (odom -> base_link) [Hz, simulation time], at most '
             'publish_rate_hz; 0 = off', 0.0, 10000.0))
-        self.declare_parameter('leg_forces_rate_hz', 100.0, double_descriptor(
+        self.declare_parameter('leg_forces_rate_hz', 50.0, double_descriptor(
             'rate of leg_forces [Hz, simulation time], at most publish_rate_hz; 0 = off',
             0.0, 10000.0))
         self.declare_parameter('real_time_factor', 1.0, double_descriptor(

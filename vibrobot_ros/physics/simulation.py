@@ -368,7 +368,7 @@ class PlatformSimulator:
 
     def drive(self, volts, sin_term, cos_term):
         """
-        Voltage input from a trusted source (a motor board): lists of 3 finite floats [V].
+        Voltage input from a trusted source (a motor board): 3 finite values each [V].
 
         As :meth:`set_voltages`, without the argument checks (the hot path of
         :class:`~vibrobot_ros.board.simulated.BoardSimulation`, once per board tick).
@@ -377,9 +377,9 @@ class PlatformSimulator:
             self.set_voltages(volts, sin_term, cos_term)
             return
         inp = self._inp
-        inp[0], inp[1], inp[2] = volts
-        inp[3], inp[4], inp[5] = sin_term
-        inp[6], inp[7], inp[8] = cos_term
+        inp[0:3] = volts
+        inp[3:6] = sin_term
+        inp[6:9] = cos_term
         self._update_scale()
 
     # -- integration ---------------------------------------------------------
