@@ -83,6 +83,7 @@ class DriverNode(Node):
         self._load_srv = self.create_service(LoadProgram, 'load_program',
                                              self.load_program_callback)
         self._watchdog = self.create_timer(0.05, self._watchdog_callback)
+        self._watchdog.cancel()       # runs only while a nonzero motor_command is live
         self._diag_timer = self.create_timer(DIAGNOSTICS_PERIOD_S, self._periodic_diagnostics)
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.add_post_set_parameters_callback(self._post_set_parameters)
@@ -140,6 +141,8 @@ class DriverNode(Node):
         self._command_pub.publish(msg)
         moving = any(v != 0.0 for v in msg.value) or any(msg.sin_term) or any(msg.cos_term)
         self._last_command = self.get_clock().now() if moving else None
+        if moving and self._timeout > 0.0 and self._watchdog.is_canceled():
+            self._watchdog.reset()
 
     def load_program_callback(self, request, response):
         """Check a StepProgram and forward it to the board; say whether it went."""
@@ -173,9 +176,11 @@ class DriverNode(Node):
 
     def _watchdog_callback(self):
         if self._last_command is None or self._timeout <= 0.0:
+            self._watchdog.cancel()
             return
         if self.get_clock().now() - self._last_command > Duration(seconds=self._timeout):
             self._last_command = None
+            self._watchdog.cancel()
             self.stop_board()
             self.get_logger().warning(f'no motor_command for {self._timeout:g} s: board '
                                       'stopped')

@@ -111,10 +111,8 @@ class PlannerNode(Node):
         self._pose = None           # newest TrackedPose from odom
 
         self._load = self.create_client(LoadProgram, 'load_program')
-        self._status_sub = self.create_subscription(BoardStatus, 'board/status',
-                                                    self.board_status_callback, 100)
-        self._odom_sub = self.create_subscription(Odometry, 'odom', self.odom_callback,
-                                                  DEFAULT_QOS)
+        self._status_sub = self._odom_sub = None   # subscribed only while there is work
+        self._idle_since = time.monotonic()
         self._step_sub = self.create_subscription(StepCommand, 'cmd_step',
                                                   self.cmd_step_callback, DEFAULT_QOS)
         self._action = ActionServer(
@@ -178,6 +176,48 @@ class PlannerNode(Node):
             self._model = self._make_model()
 
     # -- inputs ------------------------------------------------------------------------
+    def _listen(self):
+        """
+        Subscribe ``board/status`` and ``odom`` (idle, the planner listens to nothing).
+
+        The simulator publishes odom at 50 Hz and the board its status at 10 Hz;
+        an rclpy node that wakes for each of them costs ~1 ms a wakeup, so a
+        planner with nothing to do stays deaf.
+        """
+        if self._status_sub is None:
+            self._pose = None
+            self._status_sub = self.create_subscription(BoardStatus, 'board/status',
+                                                        self.board_status_callback, 100)
+            self._odom_sub = self.create_subscription(Odometry, 'odom', self.odom_callback,
+                                                      DEFAULT_QOS)
+
+    def _unlisten(self):
+        if self._status_sub is not None:
+            self.destroy_subscription(self._status_sub)
+            self.destroy_subscription(self._odom_sub)
+            self._status_sub = self._odom_sub = None
+
+    async def _sleep(self, seconds):
+        done = Future()
+        timer = self.create_timer(seconds, lambda: done.done() or done.set_result(True))
+        await done
+        self.destroy_timer(timer)
+
+    async def _start_pose(self, timeout=5.0):
+        """Listen, and wait until the board's status is matched and odom has a pose."""
+        self._listen()
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            if self._status_sub.get_publisher_count() > 0 and self._pose is not None:
+                return self._pose.pose
+            await self._sleep(0.02)
+        if self._status_sub.get_publisher_count() == 0:
+            raise RuntimeError(f'no board/status publisher (simulator or hardware bridge) '
+                               f'after {timeout:g} s')
+        self.get_logger().warning('no pose on odom: open loop from (0, 0, 0); the result '
+                                  'cannot measure the error')
+        return (0.0, 0.0, 0.0)
+
     def odom_callback(self, msg):
         """Keep the newest pose; it also ends jobs waiting for the platform at rest."""
         psi = yaw_of(msg.pose.pose.orientation)
@@ -209,14 +249,17 @@ class PlannerNode(Node):
             self._preempt('stopped by cmd_step')
             self._send(StepProgram(program_id=self._next_id()))
             return
+        self.executor.create_task(self._step_job(msg))
+
+    async def _step_job(self, msg):
         try:
+            start = await self._start_pose()
             block = plan_step_command(self._params, msg.step.linear.x, msg.step.linear.y,
                                       msg.step.angular.z, int(msg.cycles),
                                       self._settings['speed_margin'],
                                       self._settings['direction_tolerance'])
             if msg.step.linear.z or msg.step.angular.x or msg.step.angular.y:
                 raise ValueError('step.linear.z, angular.x, angular.y must be 0')
-            start = self._pose.pose if self._pose is not None else (0.0, 0.0, 0.0)
             path = program_for_steps(block, self._model, start, self._next_id())
         except (ValueError, RuntimeError) as exc:
             self.get_logger().warning(f'refused cmd_step: {exc}')
@@ -238,8 +281,9 @@ class PlannerNode(Node):
 
     async def _execute(self, goal_handle):
         goal = goal_handle.request
-        start = self._pose.pose if self._pose is not None else (0.0, 0.0, 0.0)
+        start = (0.0, 0.0, 0.0)
         try:
+            start = await self._start_pose()
             segments = [Segment(_KINDS.get(s.kind, f'unknown kind {s.kind}'), s.distance,
                                 s.direction, s.angle, s.step_size) for s in goal.segments]
             plan = plan_path(self._params, segments, max_step=goal.max_step,
@@ -299,6 +343,7 @@ class PlannerNode(Node):
     def _end(self, job):
         if self._job is job:
             self._job = None
+            self._idle_since = time.monotonic()
         if not job.future.done():
             job.future.set_result(True)
 
@@ -312,9 +357,11 @@ class PlannerNode(Node):
     def _watch(self):
         """Wall-clock guards: a board that went silent, a pose at rest that never comes."""
         job = self._job
-        if job is None:
-            return
         now = time.monotonic()
+        if job is None:
+            if self._status_sub is not None and now - self._idle_since > 2.0:
+                self._unlisten()
+            return
         if not job.tracker.finished and now - job.last_status_wall > STATUS_TIMEOUT_S:
             job.ended = f'no board/status for {STATUS_TIMEOUT_S:g} s: board or simulator gone'
             self._end(job)

@@ -76,9 +76,8 @@ class ProgramTracker:
                 # another program replaced ours on the board
                 self._finish(f'replaced on the board by program {report.program_id}')
             return
-        if report.event == EV_ACCEPTED:
-            self.accepted = True
-        if not self.accepted or self.finished:
+        self.accepted = True    # its ACCEPTED report, or any later one of it
+        if self.finished:
             return
         self.block_index = report.block_index
         self.blocks_done = report.blocks_done
