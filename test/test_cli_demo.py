@@ -1,5 +1,5 @@
 """
-``vibrobot demo``, the main job, run as a user runs it (issue 5).
+``vibrobot demo``, the main job, run as a user runs it (issues 5 and 11).
 
 The demo starts the recorder, simulator, driver and planner as processes on
 this module's ROS_DOMAIN_ID and runs a path; here the short path of
@@ -31,8 +31,8 @@ VIBROBOT = os.path.join(os.path.dirname(sys.executable), 'vibrobot')
 SHORT_PATH = os.path.join(ROOT, 'config', 'short_path.yaml')
 PAPER_PATH = os.path.join(ROOT, 'config', 'paper_path.yaml')
 
-TOPICS = ('/odom', '/tf', '/joint_states', '/leg_forces', '/diagnostics', '/motor_command',
-          '/motors/voltage_command')
+TOPICS = ('/odom', '/tf', '/joint_states', '/leg_forces', '/diagnostics', '/board/status',
+          '/board/program')
 
 
 def _read(recording):
@@ -56,6 +56,10 @@ def _yaw(q):
     return 2.0 * math.atan2(q.z, q.w)
 
 
+def _steps(step, size):
+    return math.ceil(size / step - 1e-9)
+
+
 @pytest.fixture(scope='module')
 def demo_run(ros_env, tmp_path_factory):
     out = tmp_path_factory.mktemp('demo') / 'run'
@@ -74,27 +78,29 @@ def test_demo_runs_the_path_and_prints_the_summary(demo_run):
     translate, rotate = summary['segments']
     for seg in (translate, rotate):
         assert set(seg) >= {'target', 'achieved', 'steps', 'step_size'}
-    # The planner's accuracy is tested in test_system_planner.py (three processes);
-    # here that the summary reports what was done.  The translation ends at its angle
-    # stop (99.4-102.2 um in 15 runs here, one at 105.1).  The rotation after it is not
-    # held to an accuracy here: with the five processes of the demo on two cores, the
-    # driver's synchronous start for it now and then loses step (its feedback late)
-    # and the planner is starved for up to 1.3 s (1.38-2.93 mrad in 20 runs, one run
-    # with the phase lock lost); the summary must still say what the platform did.
+    # each segment within max(1 step, 1 %) of its target, the final pose within 1 % of
+    # the path's length (the board runs the program; the five processes on two cores
+    # change when things happen, not what)
+    assert summary['success'] is True and 'success' in proc.stdout
     assert translate['target'] == pytest.approx(100e-6)
-    assert translate['achieved'] == pytest.approx(100e-6, rel=0.10)
+    assert abs(translate['achieved'] - 100e-6) <= max(translate['step_size'], 1e-6)
     assert rotate['target'] == pytest.approx(2e-3)
+    assert abs(rotate['achieved'] - 2e-3) <= max(rotate['step_size'], 2e-5)
+    assert summary['final_error_m'] <= 1e-6
     final = summary['final_pose']
-    assert rotate['achieved'] == pytest.approx(final['psi_rad'], abs=1e-5)   # from rest
-    assert translate['steps'] == math.ceil(100 / 0.7) and rotate['steps'] == 20
+    assert rotate['end_pose'] == final   # the last segment ends where the path ends
+    assert rotate['achieved'] == pytest.approx(final['psi_rad'] - translate['end_pose'][
+        'psi_rad'], abs=1e-15)
+    assert translate['steps'] == _steps(0.7e-6, 100e-6) and rotate['steps'] == 20
     assert set(summary['final_pose']) == {'x_m', 'y_m', 'psi_rad'}
+    assert 'final pose' in proc.stdout and 'error' in proc.stdout
     assert summary['real_time_factor'] > 0.2
     for name in ('odometry.png', 'leg_forces.png', 'motor_speeds.png'):
         assert (out / 'plots' / name).stat().st_size > 10_000
 
 
 def test_demo_recording_has_every_topic_at_its_rate(demo_run):
-    proc, out, wall = demo_run
+    proc, out, _ = demo_run
     recording = out / 'recording'
     assert (recording / 'metadata.yaml').exists()
     topics, summary = _read(recording)
@@ -105,8 +111,8 @@ def test_demo_recording_has_every_topic_at_its_rate(demo_run):
     stamps = [_stamp(m) for m in odom]
     sim_span = stamps[-1] - stamps[0]
     assert sim_span > 1.0
-    # /odom and /joint_states: one per published tick (1 kHz simulation time, fewer when
-    # the machine is loaded), never more; the driver's output at 500 Hz wall time.
+    # /odom and /joint_states: one per published tick (the demo's 1 kHz of simulation
+    # time), never more (a recorder that could not keep up records fewer)
     assert len(odom) <= 1000 * sim_span + 2
     assert len(odom) >= 0.1 * 1000 * sim_span
     joints = [deserialize_message(d, JointState) for _, _, d in topics['/joint_states']]
@@ -119,8 +125,8 @@ def test_demo_recording_has_every_topic_at_its_rate(demo_run):
     legs = [deserialize_message(d, LegForces) for _, _, d in topics['/leg_forces']]
     leg_span = _stamp(legs[-1]) - _stamp(legs[0])
     assert 0.1 * 100 * leg_span <= len(legs) <= 100 * leg_span + 2     # 100 Hz
-    assert len(topics['/motors/voltage_command']) <= 500 * wall + 10
-    assert len(topics['/motors/voltage_command']) >= 0.1 * 500 * sim_span
+    # the whole path went to the board once, as one program
+    assert len(topics['/board/program']) == 1
     # First and last /odom match the summary (start at rest at the origin).
     first, last = odom[0].pose.pose, odom[-1].pose.pose
     assert (first.position.x, first.position.y, _yaw(first.orientation)) == (0.0, 0.0, 0.0)
@@ -141,7 +147,7 @@ def test_demo_interrupted_leaves_a_finalized_recording(ros_env, tmp_path):
         while time.monotonic() < deadline:
             line = proc.stdout.readline()
             lines.append(line)
-            if line.startswith('segment 1/3') and 'cycles 0/' not in line:
+            if line.startswith('segment 1/3') and 'revolutions 0/' not in line:
                 break
         else:
             pytest.fail('no progress: ' + ''.join(lines)[-3000:])

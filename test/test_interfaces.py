@@ -9,8 +9,11 @@ import numpy as np
 import pytest
 from tf2_msgs.msg import TFMessage
 from vibrobot_interfaces.action import FollowPath
-from vibrobot_interfaces.msg import LegForces, MotorCommand, PathSegment, StepCommand
-from vibrobot_interfaces.srv import Reset
+from vibrobot_interfaces.msg import BoardStatus, LegForces, MotorBlock, MotorCommand, \
+    PathSegment, StepCommand, StepProgram
+from vibrobot_interfaces.srv import LoadProgram, Reset
+
+from vibrobot_ros.board import status as board_status
 
 # tf2_msgs/msg/TFMessage in ROS 2 Jazzy and Kilted (rmw_zenoh key expressions of real
 # installs); our fallback build must produce the same hash to talk to them.
@@ -34,8 +37,18 @@ def _share(package, *parts):
 
 @pytest.mark.parametrize('cls, fields', [
     (MotorCommand, {'header': 'std_msgs/Header', 'mode': 'uint8', 'value': 'double[3]',
-                    'sin_term': 'double[3]', 'cos_term': 'double[3]', 'stop_sense': 'int8',
-                    'stop_motor': 'uint8', 'stop_angle': 'double'}),
+                    'sin_term': 'double[3]', 'cos_term': 'double[3]'}),
+    (MotorBlock, {'block_id': 'uint32', 'omega': 'double[3]', 'revolutions': 'uint32',
+                  'stop_phase': 'double'}),
+    (StepProgram, {'header': 'std_msgs/Header', 'program_id': 'uint32', 'append': 'boolean',
+                   'blocks': 'sequence<vibrobot_interfaces/MotorBlock>'}),
+    (BoardStatus, {'header': 'std_msgs/Header', 'state': 'uint8', 'fault': 'uint8',
+                   'event': 'uint8', 'program_id': 'uint32', 'block_index': 'int32',
+                   'block_id': 'uint32', 'blocks_done': 'uint32', 'blocks_total': 'uint32',
+                   'revolutions': 'double', 'speed': 'double[3]', 'setpoint': 'double[3]',
+                   'voltage': 'double[3]', 'phase_error': 'double[3]', 'message': 'string'}),
+    (LoadProgram.Request, {'program': 'vibrobot_interfaces/StepProgram'}),
+    (LoadProgram.Response, {'accepted': 'boolean', 'message': 'string'}),
     (LegForces, {'header': 'std_msgs/Header', 'normal': 'double[3]',
                  'friction': 'geometry_msgs/Vector3[3]', 'sliding': 'boolean[3]',
                  'state': 'uint8', 'mode': 'string'}),
@@ -49,7 +62,8 @@ def _share(package, *parts):
                        'max_step': 'double'}),
     (FollowPath.Result, {'success': 'boolean', 'x': 'double', 'y': 'double',
                          'psi': 'double', 'error_m': 'double', 'error_rad': 'double',
-                         'message': 'string'}),
+                         'segment_x': 'sequence<double>', 'segment_y': 'sequence<double>',
+                         'segment_psi': 'sequence<double>', 'message': 'string'}),
     (FollowPath.Feedback, {'segment_index': 'uint32', 'cycles_done': 'uint32',
                            'cycles_total': 'uint32', 'x': 'double', 'y': 'double',
                            'psi': 'double'}),
@@ -61,8 +75,13 @@ def test_fields(cls, fields):
 
 def test_constants():
     assert (MotorCommand.VOLTAGE, MotorCommand.OMEGA) == (0, 1)
-    assert (MotorCommand.STOP_CW, MotorCommand.STOP_NONE, MotorCommand.STOP_CCW) == (-1, 0, 1)
-    assert MotorCommand().stop_sense == MotorCommand.STOP_NONE   # a default command: no stop
+    # BoardStatus's codes are the board's own (vibrobot_ros.board.status)
+    for names, prefix in ((board_status.STATES, 'STATE_'), (board_status.FAULTS, 'FAULT_')):
+        assert [getattr(BoardStatus, prefix + n.upper()) for n in names] == list(
+            range(len(names)))
+    assert BoardStatus.FAULT_LINK == len(board_status.FAULTS)   # the bridge's own fault
+    assert [getattr(BoardStatus, 'EVENT_' + n.upper()) for n in board_status.EVENTS] == list(
+        range(len(board_status.EVENTS)))
     states = ['STUCK', 'SLIDING', 'PIVOT_A', 'PIVOT_B', 'PIVOT_C', 'TIPPED']
     assert [getattr(LegForces, 'STATE_' + s) for s in states] == list(range(6))
     assert (PathSegment.TRANSLATE, PathSegment.ROTATE) == (0, 1)
@@ -96,7 +115,8 @@ def test_type_hashes_on_the_wire(ros_domain_id):
     from rclpy.context import Context
 
     types = {'tf_hash': TFMessage, 'motor_hash': MotorCommand, 'legs_hash': LegForces,
-             'step_hash': StepCommand, 'segment_hash': PathSegment}
+             'step_hash': StepCommand, 'segment_hash': PathSegment,
+             'program_hash': StepProgram, 'status_hash': BoardStatus}
     context = Context()
     rclpy.init(context=context)
     try:

@@ -1,114 +1,109 @@
 """
 System test: simulator, driver and planner as three processes, the way a user runs them.
 
-The simulator takes voltages (its default), the driver tracks the planner's
-OMEGA commands, and the planner runs paths open loop (Sec. 8), timing the
-steps by the motors' revolutions from /joint_states.  A test-side node sends
-/follow_path goals and /cmd_step requests and reads /odom, all over DDS on
-localhost on this module's ROS_DOMAIN_ID.  Checks (issue 4): 100 um along +x
-in 1 um steps ends within 5 % of the target; a 2 mrad rotation within 5 %;
-cancel stops the motors within one control period and the platform with
-them; a /cmd_step of 50 cycles moves by 50 steps +-5 %; a step in no
-primitive direction, an unplannable goal, and a preempted goal are refused
-or aborted with the reason while every node keeps running; the opt-in pose
-corrections make up for a step model that is 5-8 % off.
+The planner turns each goal into one step program; the driver checks it and
+forwards it; the simulator's board runs it on simulation time.  A test-side
+node sends ``follow_path`` goals and ``cmd_step`` requests over DDS on
+localhost (this module's ROS_DOMAIN_ID) and reads ``odom`` and
+``board/status``.  Motion is judged by poses and simulation time only.
+Checks (motor-board issue): each segment of the short and the paper path
+ends within max(1 step, 1 %) of its target at real_time_factor 0 and 1, the
+paper path's final pose within 1 % of its length; 200 um along +y and at 45
+deg within 2 % with success; the same goal gives the same poses bit for bit
+with both cores busy; a held motor fails the goal with the board's reason;
+cancel, preemption, cmd_step and refused requests.
 """
 
 import math
 import os
-import signal
 import subprocess
 import sys
 import time
 
-import numpy as np
 import pytest
 from rclpy.action import ActionClient
 from rclpy.parameter import Parameter
 
 from action_msgs.msg import GoalStatus  # noqa: I100 -- ROS messages after rclpy
+from geometry_msgs.msg import Twist, Vector3
 from rcl_interfaces.srv import SetParameters
-from sensor_msgs.msg import JointState
 from system_client import stamp_s, stop_process, SystemClient
 from vibrobot_interfaces.action import FollowPath
-from vibrobot_interfaces.msg import MotorCommand, PathSegment, StepCommand
+from vibrobot_interfaces.msg import BoardStatus, PathSegment, StepCommand
 from vibrobot_interfaces.srv import Reset
 
-from vibrobot_ros.analysis.cycle import x_total
-from vibrobot_ros.analysis.inverse import inverse_step, locomotion_range
 from vibrobot_ros.nodes.common import DEFAULT_QOS
 from vibrobot_ros.nodes.planner import PLANNER_SPEED_MARGIN
 from vibrobot_ros.params import load_params
+from vibrobot_ros.planning import load_path, plan_path, pose_error, Segment
+from vibrobot_ros.planning.planner import compose
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-BIN = os.path.dirname(sys.executable)
 CONFIG = os.path.join(ROOT, 'config', 'platform.yaml')
 PARAMS = load_params(CONFIG)
-DISCOVERY_TIMEOUT = 40.0
-CONTROL_PERIOD = 1.0 / 50.0   # the planner's default control_rate_hz
+DISCOVERY_TIMEOUT = 60.0
+GOAL_TIMEOUT = 240.0   # wall seconds a goal may take on a loaded machine
+_KIND = {'translate': PathSegment.TRANSLATE, 'rotate': PathSegment.ROTATE}
 
 
 class Client(SystemClient):
-    """FollowPath client, /cmd_step publisher, /motor_command and /joint_states monitor."""
+    """FollowPath client, cmd_step publisher, board/status monitor."""
 
     def __init__(self):
         super().__init__('planner_test_client')
-        self.action = ActionClient(self.node, FollowPath, '/follow_path')
-        self.step_pub = self.node.create_publisher(StepCommand, '/cmd_step', DEFAULT_QOS)
-        self.reset_client = self.node.create_client(Reset, '/simulator/reset')
-        self.commands = []   # (receive wall time, values) of /motor_command
-        self.speeds = []     # (sim time, |omega| max)
-        self.psi = []        # (sim time, psi)
-        self.node.create_subscription(
-            MotorCommand, '/motor_command',
-            lambda m: self.commands.append((time.monotonic(), tuple(m.value))), DEFAULT_QOS)
-        self.node.create_subscription(JointState, '/joint_states', self._joints, DEFAULT_QOS)
-
-    def _joints(self, msg):
-        self.speeds.append((stamp_s(msg.header.stamp), float(np.max(np.abs(msg.velocity)))))
+        self.action = ActionClient(self.node, FollowPath, 'follow_path')
+        self.step_pub = self.node.create_publisher(StepCommand, 'cmd_step', DEFAULT_QOS)
+        self.reset_client = self.node.create_client(Reset, 'simulator/reset')
+        self.status = []
+        self.node.create_subscription(BoardStatus, 'board/status', self.status.append, 100)
+        self.psi = []
+        self.speed = []
 
     def _odom(self, msg):
         super()._odom(msg)
         q = msg.pose.pose.orientation
         self.psi.append(2.0 * math.atan2(q.z, q.w))
+        tw = msg.twist.twist
+        self.speed.append(math.hypot(tw.linear.x, tw.linear.y) + abs(tw.angular.z))
 
     def pose(self):
-        """Newest (x, y, psi)."""
-        t, x, y = self.odom[-1]
+        """Newest (x, y, psi) from odom."""
+        _, x, y = self.odom[-1]
         return x, y, self.psi[-1]
 
     def reset(self):
-        """Reset the simulator to rest at the origin (motors stopped, phases 0)."""
+        """Reset the simulator: platform at rest at the origin, board powered up."""
         assert self.reset_client.wait_for_service(timeout_sec=10.0)
         future = self.reset_client.call_async(Reset.Request())
         assert self.spin_until(future.done, 10.0) and future.result().success
         n = len(self.odom)
-        assert self.spin_until(lambda: len(self.odom) > n + 20, 10.0)
+        assert self.spin_until(lambda: len(self.odom) > n + 5, 20.0)
+        assert self.pose() == (0.0, 0.0, 0.0)
 
-    def motors_at_rest(self, seconds=0.2):
-        """Spin until the motors have been below 1 rad/s for ``seconds`` of sim time."""
-        def rest():
-            if not self.speeds:
-                return False
-            t_end = self.speeds[-1][0]
-            recent = [w for t, w in self.speeds if t >= t_end - seconds]
-            return (self.speeds[-1][0] - self.speeds[0][0] > seconds
-                    and max(recent) < 1.0 and len(recent) > 10)
-        assert self.spin_until(rest, 30.0), 'the motors did not stop'
-
-    def send_goal(self, segments, max_step=0.0, feedback=None):
-        """Send a FollowPath goal; return its goal handle (accepted)."""
+    def goal(self, segments, max_step=0.0, cancel_after=None):
+        """Run a FollowPath goal to its end; return (status, result, feedbacks)."""
         goal = FollowPath.Goal(max_step=max_step)
-        goal.segments = segments
-        future = self.action.send_goal_async(goal, feedback_callback=feedback)
-        assert self.spin_until(future.done, 10.0)
+        goal.segments = [PathSegment(kind=_KIND[s.kind], distance=s.distance,
+                                     direction=s.direction, angle=s.angle,
+                                     step_size=s.step_size) for s in segments]
+        feedback = []
+        future = self.action.send_goal_async(goal,
+                                             feedback_callback=lambda m: feedback.append(
+                                                 m.feedback))
+        assert self.spin_until(future.done, 30.0)
         handle = future.result()
         assert handle.accepted
-        return handle
+        result = handle.get_result_async()
+        if cancel_after is not None:
+            assert self.spin_until(lambda: feedback and feedback[-1].cycles_done >=
+                                   cancel_after, GOAL_TIMEOUT)
+            handle.cancel_goal_async()
+        assert self.spin_until(result.done, GOAL_TIMEOUT), 'the goal did not end'
+        return result.result().status, result.result().result, feedback
 
     def set_parameters(self, node, **values):
-        """Set parameters of another node through its set_parameters service; assert success."""
-        client = self.node.create_client(SetParameters, f'/{node}/set_parameters')
+        """Set parameters of another node; assert they were taken."""
+        client = self.node.create_client(SetParameters, f'{node}/set_parameters')
         try:
             assert client.wait_for_service(timeout_sec=10.0)
             request = SetParameters.Request(
@@ -121,253 +116,204 @@ class Client(SystemClient):
         finally:
             self.node.destroy_client(client)
 
-    def result(self, handle, timeout=90.0):
-        """Wait for the result of a goal; return (status, result)."""
-        future = handle.get_result_async()
-        assert self.spin_until(future.done, timeout), 'no result'
-        return future.result().status, future.result().result
-
-
-def _start(name, args, env, log_dir):
-    exe = os.path.join(BIN, name)
-    assert os.access(exe, os.X_OK), f'{exe} missing: run scripts/setup.sh'
-    log = open(log_dir / f'{name}.log', 'w')
-    return subprocess.Popen([exe, '--ros-args', *args], env=env, stdout=log,
-                            stderr=subprocess.STDOUT), log
-
 
 @pytest.fixture(scope='module')
-def graph(ros_env, tmp_path_factory):
-    """Start simulator, driver and planner; yield (processes, client, log dir)."""
-    logs = tmp_path_factory.mktemp('planner')
+def rig(ros_env):
+    """The three node processes (simulator at real_time_factor 0) and a test client."""
+    env = ros_env()
     procs = {}
-    files = []
-    for name in ('vibrobot-simulator', 'vibrobot-driver', 'vibrobot-planner'):
-        proc, log = _start(name, ['--params-file', CONFIG], ros_env(), logs)
-        procs[name] = proc
-        files.append(log)
+    for name, extra in (('simulator', ['-p', 'real_time_factor:=0.0']), ('driver', []),
+                        ('planner', [])):
+        procs[name] = subprocess.Popen(
+            [sys.executable, '-m', f'vibrobot_ros.nodes.{name}', '--ros-args',
+             '--params-file', CONFIG, *extra], env=env, stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT)
     client = Client()
     try:
-        ok = client.spin_until(lambda: client.action.server_is_ready() and
-                               len(client.odom) > 10 and
-                               client.step_pub.get_subscription_count() > 0,
-                               DISCOVERY_TIMEOUT)
-        assert ok, f'no discovery: logs in {logs}'
-        yield procs, client, logs
+        assert client.action.wait_for_server(timeout_sec=DISCOVERY_TIMEOUT), \
+            'the planner did not come up'
+        assert client.spin_until(lambda: client.odom, DISCOVERY_TIMEOUT)
+        yield client, procs
     finally:
         client.close()
         codes = {name: stop_process(proc) for name, proc in reversed(list(procs.items()))}
-        for log in files:
-            log.close()
-        for name, code in codes.items():
-            assert code == 0, (logs / f'{name}.log').read_text()[-3000:]
+    logs = {name: proc.stdout.read().decode(errors='replace') for name, proc in procs.items()}
+    assert codes == {'planner': 0, 'driver': 0, 'simulator': 0}, logs
 
 
-def _alive(procs):
-    return all(p.poll() is None for p in procs.values())
+def segment_errors(plan, result, start=(0.0, 0.0, 0.0)):
+    """(error, limit) per segment: from the pose at rest where it began, max(1 step, 1 %)."""
+    out = []
+    pose = start
+    for k, sp in enumerate(plan.segments):
+        end = (result.segment_x[k], result.segment_y[k], result.segment_psi[k])
+        error = pose_error(sp.segment.kind, end, compose(pose, sp.target))
+        size = sp.segment.distance or abs(sp.segment.angle)
+        out.append((error, max(sp.step_size, 0.01 * size)))
+        pose = end
+    return out
 
 
-def test_follow_path_100um_in_1um_steps_ends_within_5_percent(graph):
-    procs, client, logs = graph
+def test_short_path_segments_end_within_a_step_or_one_percent(rig):
+    client, _ = rig
     client.reset()
-    start = client.pose()
-    feedback = []
-    handle = client.send_goal([PathSegment(kind=PathSegment.TRANSLATE, distance=100e-6,
-                                           direction=0.0, step_size=1e-6)],
-                              feedback=lambda m: feedback.append(m.feedback))
-    status, result = client.result(handle)
-    client.motors_at_rest()
-    end = client.pose()
-    dx, dy = end[0] - start[0], end[1] - start[1]
-    assert status == GoalStatus.STATUS_SUCCEEDED, result.message
-    assert dx == pytest.approx(100e-6, rel=0.05), result.message
-    assert abs(dy) < 2e-6 and abs(end[2] - start[2]) < 1e-5
-    assert result.error_m == pytest.approx(abs(math.hypot(dx - 100e-6, dy)), abs=0.2e-6)
-    # 1 um per cycle is beyond the planner's range (4 % below omega_tip by default):
-    # re-planned, and said so, with the largest feasible step.
-    top = locomotion_range(PARAMS.platform, 'translation', PLANNER_SPEED_MARGIN).step_max
-    assert top < 1e-6 and 're-planned with the largest feasible step' in result.message
-    planned = math.ceil(100e-6 / top)
-    assert feedback and feedback[-1].cycles_total >= planned
-    if 'pose correction' not in result.message:
-        assert feedback[-1].cycles_total == planned
-    assert feedback[-1].cycles_done >= feedback[-1].cycles_total   # transients add some
-    assert _alive(procs)
+    segments, _ = load_path(os.path.join(ROOT, 'config', 'short_path.yaml'))
+    status, result, feedback = client.goal(segments)
+    assert status == GoalStatus.STATUS_SUCCEEDED and result.success, result.message
+    plan = plan_path(PARAMS, segments, margin=PLANNER_SPEED_MARGIN)
+    for error, limit in segment_errors(plan, result):
+        assert error <= limit
+    assert feedback and feedback[-1].cycles_total >= plan.total_cycles
+    assert (result.x, result.y, result.psi) == (result.segment_x[-1], result.segment_y[-1],
+                                                result.segment_psi[-1])
+    # the result is the pose at rest on odom
+    assert client.spin_until(lambda: client.speed[-1] == 0.0, 10.0)
+    assert client.pose() == (result.x, result.y, result.psi)
 
 
-def test_follow_path_2mrad_rotation_ends_within_5_percent(graph):
-    procs, client, logs = graph
+def test_paper_path_ends_within_one_percent_of_its_length(rig):
+    client, _ = rig
     client.reset()
-    start = client.pose()
-    # Clockwise as in Sec. 8 (ii), in 0.05 mrad steps (the paper's 0.2 mrad is beyond the
-    # hopping limit): 40 cycles, so that an open-loop stop a step late is 2.5 %.
-    handle = client.send_goal([PathSegment(kind=PathSegment.ROTATE, angle=-2e-3,
-                                           step_size=5e-5)])
-    status, result = client.result(handle)
-    client.motors_at_rest()
-    end = client.pose()
-    assert status == GoalStatus.STATUS_SUCCEEDED, result.message
-    assert end[2] - start[2] == pytest.approx(-2e-3, rel=0.05), result.message
-    assert math.hypot(end[0] - start[0], end[1] - start[1]) < 3e-6
-    assert _alive(procs)
+    segments, options = load_path(os.path.join(ROOT, 'config', 'paper_path.yaml'))
+    status, result, _ = client.goal(segments, options['max_step'])
+    assert status == GoalStatus.STATUS_SUCCEEDED and result.success, result.message
+    assert 're-planned' in result.message   # the paper's 5 um and 0.2 mrad are infeasible
+    plan = plan_path(PARAMS, segments, options['max_step'], margin=PLANNER_SPEED_MARGIN)
+    for error, limit in segment_errors(plan, result):
+        assert error <= limit
+    length = sum(s.distance for s in segments)
+    assert result.error_m <= 0.01 * length
 
 
-def test_translation_after_a_rotation_without_reset(graph):
-    # The masses stop at arbitrary angles; the driver's synchronous start puts them
-    # in step again before the platform moves (otherwise it drifts, Fig. 16).
-    procs, client, logs = graph
+@pytest.mark.parametrize('direction', [math.pi / 2, math.pi / 4])
+def test_directions_between_primitives_end_within_two_percent(rig, direction):
+    client, _ = rig
     client.reset()
-    handle = client.send_goal([PathSegment(kind=PathSegment.ROTATE, angle=2e-3),
-                               PathSegment(kind=PathSegment.TRANSLATE, distance=50e-6,
-                                           direction=0.0, step_size=0.7e-6)])
-    status, result = client.result(handle)
-    client.motors_at_rest()
-    x, y, psi = client.pose()
-    assert result.message.startswith('done'), result.message
-    # What this checks is the synchronous start: out of step, the D/F pair drifts
-    # sideways and turns (tens of um and mrad, Fig. 16).  In step, the platform goes
-    # 50 um along the body x axis, which the rotation turned by 2 mrad; the accuracy of
-    # the two short open-loop segments is that of the tests above, so 15 % here.
-    assert psi == pytest.approx(2e-3, rel=0.15)
-    heading = math.atan2(y, x)
-    assert math.hypot(x, y) == pytest.approx(50e-6, rel=0.15)
-    assert heading == pytest.approx(psi, abs=0.1)   # no sideways drift (unlocked: ~1 rad)
+    status, result, _ = client.goal([Segment('translate', 200e-6, direction)])
+    assert status == GoalStatus.STATUS_SUCCEEDED and result.success, result.message
+    target = (200e-6 * math.cos(direction), 200e-6 * math.sin(direction))
+    assert math.hypot(result.x - target[0], result.y - target[1]) <= 0.02 * 200e-6
+    assert result.error_m <= 0.02 * 200e-6
 
 
-def test_cancel_stops_the_motors_within_one_control_period(graph):
-    procs, client, logs = graph
-    client.reset()
-    feedback = []
-    handle = client.send_goal([PathSegment(kind=PathSegment.TRANSLATE, distance=1000e-6,
-                                           step_size=1e-6)],
-                              feedback=lambda m: feedback.append(m.feedback))
-    assert client.spin_until(lambda: feedback and feedback[-1].cycles_done >= 40, 30.0)
-    x_moving = client.pose()[0]
-    assert x_moving > 5e-6      # moving (the first ~25 revolutions are the spin-up)
-    cancel = handle.cancel_goal_async()
-    t_cancel = time.monotonic()
-    assert client.spin_until(cancel.done, 5.0)
-    status, result = client.result(handle)
-    assert status == GoalStatus.STATUS_CANCELED, result.message
-    zeros = [t for t, v in client.commands if t >= t_cancel and not any(v)]
-    assert zeros, 'no zero command after the cancel'
-    # One control period, plus the DDS round trip of the request on a loaded machine.
-    assert zeros[0] - t_cancel < CONTROL_PERIOD + 0.1
-    client.motors_at_rest()
-    x_stop = client.pose()[0]
-    client.run_for(0.3)
-    assert client.pose()[0] == pytest.approx(x_stop, abs=1e-9)   # at rest: no creep
-    assert x_stop < 500e-6                                        # stopped well short
-    assert _alive(procs)
+def _busy_loops(n=2):
+    return [subprocess.Popen([sys.executable, '-c', 'while True: pass']) for _ in range(n)]
 
 
-def test_cmd_step_of_50_cycles_moves_50_steps(graph):
-    procs, client, logs = graph
-    client.reset()
-    step = 0.7e-6   # within the planner's range (4 % below omega_tip: 0.799 um)
-    w = inverse_step(PARAMS.platform, step).omega
-    assert x_total(PARAMS.platform, w) == pytest.approx(step, rel=1e-9)
-    start = client.pose()
-    msg = StepCommand(cycles=50)
-    msg.step.linear.x = step
-    client.step_pub.publish(msg)
-    assert client.spin_until(lambda: client.speeds and client.speeds[-1][1] > 500.0, 10.0)
-    client.motors_at_rest()
-    end = client.pose()
-    assert end[0] - start[0] == pytest.approx(50 * step, rel=0.05)
-    assert abs(end[1] - start[1]) < 1e-6
-
-
-def test_cmd_step_in_no_primitive_direction_is_refused(graph):
-    procs, client, logs = graph
-    client.reset()
-    n_commands = len(client.commands)
-    start = client.pose()
-    msg = StepCommand(cycles=20)
-    msg.step.linear.x = msg.step.linear.y = 0.5e-6   # 45 deg: between primitives
-    client.step_pub.publish(msg)
-    client.run_for(0.5)
-    assert len(client.commands) == n_commands          # nothing sent to the driver
-    assert client.pose()[0] == pytest.approx(start[0], abs=1e-9)
-    log = (logs / 'vibrobot-planner.log').read_text()
-    assert '/cmd_step refused' in log and 'direction' in log
-    assert _alive(procs)
-
-
-def test_unplannable_goal_is_aborted_with_the_reason(graph):
-    procs, client, logs = graph
-    handle = client.send_goal([PathSegment(kind=PathSegment.TRANSLATE, distance=math.nan)])
-    status, result = client.result(handle)
-    assert status == GoalStatus.STATUS_ABORTED
-    assert 'cannot plan' in result.message and 'distance' in result.message
-    handle = client.send_goal([PathSegment(kind=7)])
-    status, result = client.result(handle)
-    assert status == GoalStatus.STATUS_ABORTED and 'kind' in result.message
-    assert _alive(procs)
-
-
-def test_a_new_goal_preempts_the_running_one(graph):
-    procs, client, logs = graph
-    client.reset()
-    feedback = []
-    first = client.send_goal([PathSegment(kind=PathSegment.TRANSLATE, distance=1000e-6)],
-                             feedback=lambda m: feedback.append(m.feedback))
-    assert client.spin_until(lambda: len(feedback) > 3, 20.0)
-    x0 = client.pose()[0]
-    second = client.send_goal([PathSegment(kind=PathSegment.TRANSLATE, distance=10e-6)])
-    status, result = client.result(first)
-    assert status == GoalStatus.STATUS_ABORTED and 'preempted' in result.message
-    status, result = client.result(second)
-    # The second goal runs to its end: about 10 steps of 1 um from where it took over
-    # (SUCCEEDED within the tolerance, else ABORTED with the error in the message).
-    assert result.message.startswith('done'), result.message
-    client.motors_at_rest()
-    assert 5e-6 < client.pose()[0] - x0 < 20e-6
-    assert _alive(procs)
-
-
-def test_pose_corrections_make_up_for_a_wrong_step_model(graph):
-    # The planner counts constant-speed steps (motor_model ideal) while the driver runs
-    # without its gravity compensation: each revolution's real step is 5-8 % short of
-    # the count (analysis.motor_ripple), so the open-loop pass ends short of 150 um by
-    # more than the threshold (half of a 2 % tolerance, 8 steps of 0.3 um: 2.4 um).  The
-    # pose corrections (opt-in, pose_corrections) from /odom make it up.
-    procs, client, logs = graph
-    client.set_parameters('driver', gravity_compensation=0.0)
-    client.set_parameters('planner', motor_model='ideal', pose_corrections=3,
-                          goal_tolerance=0.02)
-    try:
+def test_the_same_goal_gives_the_same_poses_with_both_cores_busy(rig):
+    client, _ = rig
+    segments = [Segment('translate', 40e-6, 0.0, step_size=0.6e-6),
+                Segment('rotate', angle=-1e-3, step_size=0.1e-3)]
+    runs = []
+    for busy in (False, True):
         client.reset()
-        start = client.pose()
-        handle = client.send_goal([PathSegment(kind=PathSegment.TRANSLATE, distance=150e-6,
-                                               direction=0.0, step_size=0.3e-6)])
-        status, result = client.result(handle)
-        client.motors_at_rest()
-        end = client.pose()
-        assert 'pose correction pass' in result.message, result.message
-        assert end[0] - start[0] == pytest.approx(150e-6, rel=0.05), result.message
-        assert abs(end[1] - start[1]) < 3e-6
-        log = (logs / 'vibrobot-planner.log').read_text()
-        assert 'off after its open-loop pass' in log
-    finally:
-        client.set_parameters('planner', motor_model='dc', pose_corrections=0,
-                              goal_tolerance=0.05)
-        client.set_parameters('driver', gravity_compensation=1.0)
-    assert _alive(procs)
+        loops = _busy_loops() if busy else []
+        try:
+            status, result, _ = client.goal(segments)
+        finally:
+            for p in loops:
+                p.kill()
+                p.wait()
+        assert status == GoalStatus.STATUS_SUCCEEDED, result.message
+        runs.append((result.x, result.y, result.psi, tuple(result.segment_x),
+                     tuple(result.segment_y), tuple(result.segment_psi)))
+    assert runs[1] == runs[0]   # bit for bit: the board runs the program on its own clock
 
 
-def test_planner_stops_cleanly_on_sigint(graph, ros_env, tmp_path):
-    # A second planner (another node name) started and interrupted: exit status 0.
-    proc, log = _start('vibrobot-planner', ['-r', '__node:=planner_two'], ros_env(),
-                       tmp_path)
+def test_real_time_pacing_gives_the_same_result(rig):
+    client, _ = rig
+    segments = [Segment('translate', 30e-6, 0.0, step_size=0.6e-6)]
+    poses = []
+    for rtf in (1.0, 0.0):
+        client.set_parameters('simulator', real_time_factor=rtf)
+        client.reset()
+        t0 = client.sim_time()
+        wall = time.monotonic()
+        status, result, _ = client.goal(segments)
+        assert status == GoalStatus.STATUS_SUCCEEDED and result.success, result.message
+        if rtf == 1.0:   # paced: simulation time went about as fast as the wall clock
+            assert client.sim_time() - t0 <= 1.5 * (time.monotonic() - wall) + 1.0
+        poses.append((result.x, result.y, result.psi))
+    assert poses[0] == poses[1]
+    assert abs(poses[0][0] - 30e-6) <= 0.6e-6
+
+
+def test_a_held_motor_fails_the_goal_with_the_boards_reason(rig):
+    client, _ = rig
+    client.reset()
+    client.set_parameters('simulator', failed_motors='E')
     try:
-        deadline = time.monotonic() + 60.0
-        while 'planner ready' not in (tmp_path / 'vibrobot-planner.log').read_text():
-            assert proc.poll() is None and time.monotonic() < deadline
-            time.sleep(0.2)
-        proc.send_signal(signal.SIGINT)
-        assert proc.wait(timeout=15) == 0
+        status, result, _ = client.goal([Segment('rotate', angle=1e-3)])
     finally:
-        if proc.poll() is None:
-            proc.kill()
-        log.close()
+        client.set_parameters('simulator', failed_motors='')
+    assert status == GoalStatus.STATUS_ABORTED and not result.success
+    assert 'phase_lock' in result.message and 'not in step' in result.message
+    faults = [m for m in client.status if m.event == BoardStatus.EVENT_FAULT]
+    assert faults and faults[-1].fault == BoardStatus.FAULT_PHASE_LOCK
+    assert abs(client.pose()[2]) < 1e-9     # it never ran out of step
+
+
+def test_cancel_stops_the_board(rig):
+    client, _ = rig
+    client.reset()
+    status, result, feedback = client.goal([Segment('translate', 500e-6, 0.0)],
+                                           cancel_after=100)
+    assert status == GoalStatus.STATUS_CANCELED
+    assert client.spin_until(lambda: client.status[-1].state == BoardStatus.STATE_IDLE, 30.0)
+    assert any(m.event == BoardStatus.EVENT_STOPPED for m in client.status)
+    assert client.spin_until(lambda: client.speed[-1] == 0.0, 10.0)
+    assert 0.0 < client.pose()[0] < 400e-6   # stopped on the way
+
+
+def test_a_new_goal_preempts_the_running_one(rig):
+    client, _ = rig
+    client.reset()
+    first = client.action.send_goal_async(FollowPath.Goal(segments=[PathSegment(
+        kind=PathSegment.TRANSLATE, distance=500e-6)]))
+    assert client.spin_until(first.done, 30.0)
+    first_result = first.result().get_result_async()
+    assert client.spin_until(lambda: any(m.state == BoardStatus.STATE_RUN
+                                         for m in client.status[-5:]), 60.0)
+    status, result, _ = client.goal([Segment('rotate', angle=5e-4)])
+    assert status == GoalStatus.STATUS_SUCCEEDED, result.message
+    assert client.spin_until(first_result.done, 30.0)
+    assert first_result.result().status == GoalStatus.STATUS_ABORTED
+    assert 'preempted' in first_result.result().result.message
+
+
+def test_cmd_step_runs_its_steps(rig):
+    client, _ = rig
+    client.reset()
+    step = 0.6e-6
+    n_status = len(client.status)
+    client.step_pub.publish(StepCommand(step=Twist(linear=Vector3(x=step)), cycles=40))
+    assert client.spin_until(lambda: any(m.event == BoardStatus.EVENT_PROGRAM_DONE
+                                         for m in client.status[n_status:]), GOAL_TIMEOUT)
+    assert client.spin_until(lambda: client.speed[-1] == 0.0, 10.0)
+    x, y, psi = client.pose()
+    assert x == pytest.approx(40 * step, abs=step)
+    assert abs(y) < step and abs(psi) < 1e-5
+
+
+def test_refused_requests_leave_the_nodes_running(rig):
+    client, procs = rig
+    client.reset()
+    n_status = len(client.status)
+    # 90 deg is no primitive direction: refused, nothing moves
+    client.step_pub.publish(StepCommand(step=Twist(linear=Vector3(y=0.5e-6)), cycles=20))
+    client.run_for(0.5)
+    assert not any(m.state == BoardStatus.STATE_RUN for m in client.status[n_status:])
+    status, result, _ = client.goal([Segment('translate', 10e-6, 0.0, step_size=5e-3)])
+    assert status == GoalStatus.STATUS_SUCCEEDED   # infeasible step: re-planned, says so
+    assert 're-planned' in result.message
+    goal = FollowPath.Goal(segments=[PathSegment(kind=PathSegment.TRANSLATE,
+                                                 distance=float('nan'))])
+    future = client.action.send_goal_async(goal)
+    assert client.spin_until(future.done, 30.0)
+    response = future.result().get_result_async()
+    assert client.spin_until(response.done, 30.0)
+    assert response.result().status == GoalStatus.STATUS_ABORTED
+    assert 'cannot plan' in response.result().result.message
+    assert all(p.poll() is None for p in procs.values())
+    stamps = [stamp_s(m.header.stamp) for m in client.status]
+    assert stamps == sorted(stamps)

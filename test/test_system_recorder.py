@@ -1,10 +1,11 @@
 """
 System test: ``vibrobot record`` and ``vibrobot plot`` against the running simulator.
 
-The simulator (console script ``vibrobot-simulator``, ideal speeds,
-real-time pacing) and ``vibrobot record`` run as separate processes on this
-module's ROS_DOMAIN_ID; a test-side client drives D/F translation at
-10,218 rpm over DDS.  Checks: SIGINT mid-run leaves a finalized bag
+The simulator (console script ``vibrobot-simulator``, its board driving ideal
+speed sources, real-time pacing, odom and joint_states at 1 kHz) and
+``vibrobot record`` run as separate processes on this module's ROS_DOMAIN_ID;
+a test-side client drives D/F translation at 10,218 rpm over DDS, as a
+driver would, on ``board/motor_command``.  Checks: SIGINT mid-run leaves a finalized bag
 (summary, indexes) with every published topic, counts matching the
 simulator's rates (1 kHz /odom and /joint_states, 100 Hz /tf and
 /leg_forces) and no message lost (the publication sequence numbers in the
@@ -35,7 +36,8 @@ BIN = os.path.dirname(sys.executable)
 CONFIG = os.path.join(ROOT, 'config', 'platform.yaml')
 W = 10218.0 * 2.0 * np.pi / 60.0
 DISCOVERY_TIMEOUT = 150.0  # s: process start-up on a loaded machine (imports, numba cache)
-SIM_TOPICS = ('/odom', '/joint_states', '/leg_forces', '/tf', '/diagnostics')
+SIM_TOPICS = ('/odom', '/joint_states', '/leg_forces', '/tf', '/diagnostics', '/board/status')
+COMMAND_TOPIC = '/board/motor_command'
 
 
 class Client(SystemClient):
@@ -43,8 +45,7 @@ class Client(SystemClient):
 
     def __init__(self):
         super().__init__('recorder_test_client')
-        self.pub = self.node.create_publisher(MotorCommand, '/motors/voltage_command',
-                                              DEFAULT_QOS)
+        self.pub = self.node.create_publisher(MotorCommand, COMMAND_TOPIC, DEFAULT_QOS)
         self.command = (-W, 0.0, W)
 
     def send_command(self):
@@ -57,8 +58,9 @@ def start_simulator(ros_env, log_path):
     exe = os.path.join(BIN, 'vibrobot-simulator')
     with open(log_path, 'w') as log:
         return subprocess.Popen(
-            [exe, '--ros-args', '--params-file', CONFIG, '-p', 'motor_input:=omega',
-             '-p', 'real_time_factor:=1.0'],
+            [exe, '--ros-args', '--params-file', CONFIG, '-p', 'motor_model:=ideal',
+             '-p', 'real_time_factor:=1.0', '-p', 'publish_rate_hz:=1000.0',
+             '-p', 'tf_rate_hz:=100.0', '-p', 'leg_forces_rate_hz:=100.0'],
             env=ros_env(), stdout=log, stderr=subprocess.STDOUT)
 
 
@@ -109,7 +111,7 @@ def test_sigint_mid_run_gives_a_finalized_complete_bag(session):
     bag, log = tmp / 'bag_sigint', tmp / 'record_sigint.log'
     rec = start_recorder(ros_env, bag, log)
     try:
-        wait_recording(client, log, bag, SIM_TOPICS + ('/motors/voltage_command',))
+        wait_recording(client, log, bag, SIM_TOPICS + (COMMAND_TOPIC,))
         client.run_for(2.0)
         rec.send_signal(signal.SIGINT)
         rc = rec.wait(timeout=20)
@@ -133,7 +135,7 @@ def test_sigint_mid_run_gives_a_finalized_complete_bag(session):
             seqs.setdefault(channel.topic, []).append(message.sequence)
             assert message.publish_time <= message.log_time  # send before receive
         assert any(m.name == 'rosbag2' for m in mcap.iter_metadata())
-    for topic in SIM_TOPICS + ('/motors/voltage_command', '/rosout'):
+    for topic in SIM_TOPICS + (COMMAND_TOPIC, '/rosout'):
         assert topic in by_topic and seqs.get(topic), f'{topic} missing'
     counts = {t: len(v) for t, v in seqs.items()}
     # the printed per-topic counts and metadata.yaml agree with the file
@@ -155,8 +157,8 @@ def test_sigint_mid_run_gives_a_finalized_complete_bag(session):
     span = odom['t'][-1] - odom['t'][0]
     assert span > 1.5
     assert np.all(np.diff(odom['t']) > 0)
-    # 1 kHz ticks; a simulator that falls behind skips publishing some (its catch-up
-    # policy), which the contiguous sequence numbers above show are not recorder losses
+    # 1 kHz ticks (the simulator publishes every tick; what is missing here, the
+    # contiguous sequence numbers above show, was not lost by the recorder)
     ticks = np.diff(odom['t']) * 1000.0
     assert np.all(np.abs(ticks - np.round(ticks)) < 1e-3) and np.all(np.round(ticks) >= 1)
     assert counts['/odom'] <= 1000.0 * span + 1  # (no lower bound: that is machine load)
@@ -167,8 +169,7 @@ def test_sigint_mid_run_gives_a_finalized_complete_bag(session):
     assert hi - lo > 1.0
     inside = (lambda t: set(np.round(t[(t >= lo) & (t <= hi)], 6)))
     assert inside(joint_t) == inside(odom['t'])
-    # /leg_forces and /tf: 100 Hz, on ticks that also published /odom (a loaded simulator
-    # publishes fewer: it skips ticks when behind; none are lost in the recorder, above)
+    # /leg_forces and /tf: 100 Hz, on ticks that also published /odom
     legs_t = reader.leg_force_arrays(bag)['t']
     tf_t = np.array([stamp_s(m.transforms[0].header.stamp)
                      for _, m in reader.read_messages(bag, '/tf')])

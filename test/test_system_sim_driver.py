@@ -1,24 +1,18 @@
 """
-System test: ``vibrobot-simulator`` and ``vibrobot-driver`` as two processes, as a user runs them.
+System test: the ``vibrobot-simulator`` and ``vibrobot-driver`` console scripts as processes.
 
-The simulator takes voltages only (its default ``motor_input``), exactly the
-form the driver would send to the real motors: the voltages and their
-angle-locked terms, which the motor board (here the simulator) applies as
-V + sin_term sin(theta).  A test-side node sends /motor_command and reads
-/odom and /joint_states, all over DDS on localhost on this module's
-ROS_DOMAIN_ID.  Checks (issue 3): an OMEGA command of D = -10,218 rpm,
-F = +10,218 rpm through the driver moves /odom along +x at the step rate the
-analytic x_total predicts (Eq. 39, +-5 % over 1 s of simulated time after
-settling), and at the rate the physics core predicts for the voltages and
-terms the driver sends.  The driver's gravity compensation makes that hold:
-without it the eccentric mass's gravity torque ripples the speed by ~0.5 %
-within each revolution (Eq. 11) and the net step, a small difference of large
-forward and reverse excursions, comes out 5-8 % short; at 10,218 rpm the 1.5 V
-limit leaves room for 68 % of the term, which leaves ~2.4 %.  9,400 rpm
-(closed orbit) gives no net motion; a VOLTAGE command reaches the steady speed
-of Eq. 11; NaN and out-of-range commands are rejected while both nodes keep
-running; the driver's watchdog stops the motors; killing the driver stops
-them too (the simulator's own watchdog).
+A user (or ``ros2 topic pub``) publishes MotorCommand on ``motor_command``;
+the driver checks it and forwards it to the simulated board, whose speed
+loop and phase lock run inside the simulation.  The processes run as a user
+runs them (console scripts, config/platform.yaml as the parameter file,
+real-time pacing, /clock on), on this module's ROS_DOMAIN_ID.  Checks: an
+OMEGA command translates the platform at the step per revolution of Eq. 38
+(less what the voltage limit leaves of the gravity compensation); a VOLTAGE
+command reaches the steady speed of Eq. 11; a step program through
+``load_program`` runs on board time; refused commands never reach the board
+and the nodes keep running; the board's watchdog stops the motors when the
+driver is killed; /clock, /diagnostics, clean exits, invalid parameters,
+and the installed layout ``ros2 run`` needs.
 """
 
 import math
@@ -30,198 +24,236 @@ import sys
 import numpy as np
 import pytest
 
-from sensor_msgs.msg import JointState  # noqa: I100 -- ROS messages after rclpy
+from diagnostic_msgs.msg import DiagnosticArray  # noqa: I100 -- ROS messages after rclpy
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
 from system_client import stamp_s, stop_process, SystemClient
-from vibrobot_interfaces.msg import MotorCommand
+from vibrobot_interfaces.msg import BoardStatus, MotorBlock, MotorCommand, StepProgram
+from vibrobot_interfaces.srv import LoadProgram
 
-from vibrobot_ros.analysis import x_total
+from vibrobot_ros.analysis.critical_speeds import omega_tip
+from vibrobot_ros.analysis.cycle import solve_cycle
 from vibrobot_ros.nodes.common import DEFAULT_QOS
 from vibrobot_ros.params import load_params
-from vibrobot_ros.physics.motor import gravity_compensation_voltage, steady_state_speed
-from vibrobot_ros.physics.simulation import PlatformSimulator
+from vibrobot_ros.physics.motor import steady_state_speed
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+VENV = os.path.dirname(os.path.dirname(sys.executable))
 BIN = os.path.dirname(sys.executable)
 CONFIG = os.path.join(ROOT, 'config', 'platform.yaml')
 RPM = 2.0 * math.pi / 60.0
 PARAMS = load_params(CONFIG)
-DISCOVERY_TIMEOUT = 25.0
-PARAMS_LIMIT = 1.5   # the driver's default voltage_limit [V] (Sec. 10: a 1.5 V cell)
+DISCOVERY_TIMEOUT = 40.0
 
 
 class Client(SystemClient):
-    """Publishes /motor_command; also records /joint_states and the driver's voltages."""
+    """Publishes MotorCommand like `ros2 topic pub`; records joints, status, clock, diagnostics."""
 
     def __init__(self):
         super().__init__('sim_driver_test_client')
-        self.pub = self.node.create_publisher(MotorCommand, '/motor_command', DEFAULT_QOS)
-        self.joints, self.volts = [], []
-        self.node.create_subscription(JointState, '/joint_states', self._joints, DEFAULT_QOS)
-        self.node.create_subscription(
-            MotorCommand, '/motors/voltage_command',
-            lambda m: self.volts.append((*m.value, *m.sin_term, *m.cos_term)), DEFAULT_QOS)
-        # command: (mode, values), re-sent every COMMAND_PERIOD
-
-    def _joints(self, msg):
-        self.joints.append((stamp_s(msg.header.stamp), *msg.position, *msg.velocity))
-
-    def send(self, mode, values):
-        msg = MotorCommand(mode=mode)
-        msg.value = [float(v) for v in values]
-        self.pub.publish(msg)
+        self.pub = self.node.create_publisher(MotorCommand, 'motor_command', DEFAULT_QOS)
+        self.load = self.node.create_client(LoadProgram, 'load_program')
+        self.joints, self.status, self.clock, self.diagnostics = [], [], [], []
+        self.node.create_subscription(JointState, 'joint_states', self.joints.append,
+                                      DEFAULT_QOS)
+        self.node.create_subscription(BoardStatus, 'board/status', self.status.append, 100)
+        self.node.create_subscription(Clock, '/clock', lambda m: self.clock.append(
+            stamp_s(m.clock)), DEFAULT_QOS)
+        self.node.create_subscription(DiagnosticArray, '/diagnostics',
+                                      self.diagnostics.append, DEFAULT_QOS)
 
     def send_command(self):
-        self.send(*self.command)
+        mode, values = self.command
+        self.pub.publish(MotorCommand(mode=mode, value=list(values)))
 
-    def mean_speeds(self, t0, t1):
-        """Revolution-averaged motor speeds from the unwrapped angles between t0 and t1."""
-        rows = np.array([r for r in self.joints if t0 <= r[0] <= t1])
-        assert len(rows) > 10, 'no joint states in the window'
-        return (rows[-1, 1:4] - rows[0, 1:4]) / (rows[-1, 0] - rows[0, 0])
+    def stop(self):
+        """Stop commanding and send zeros; wait until the board is idle and the motors rest."""
+        self.command = None
+        self.pub.publish(MotorCommand(mode=MotorCommand.OMEGA))
+        assert self.spin_until(lambda: self.status and self.status[-1].state in (
+            BoardStatus.STATE_IDLE, BoardStatus.STATE_FAULT) and self.joints and not any(
+            self.joints[-1].velocity), 20.0)
 
-
-def _start(name, args, env, log_dir):
-    exe = os.path.join(BIN, name)
-    assert os.access(exe, os.X_OK), f'{exe} missing: run scripts/setup.sh'
-    log = open(log_dir / f'{name}.log', 'w')
-    return subprocess.Popen([exe, '--ros-args', *args], env=env, stdout=log,
-                            stderr=subprocess.STDOUT), log
+    def diag(self, suffix):
+        """The newest /diagnostics status whose name ends with ``suffix`` (or None)."""
+        for msg in reversed(self.diagnostics):
+            for status in msg.status:
+                if status.name.endswith(suffix):
+                    return status
+        return None
 
 
 @pytest.fixture(scope='module')
 def graph(ros_env, tmp_path_factory):
-    """Start the simulator and the driver as processes; yield (simulator, driver, client)."""
+    """Start the simulator and the driver console scripts; yield (procs, client, logs)."""
     logs = tmp_path_factory.mktemp('sim_driver')
-    sim, sim_log = _start('vibrobot-simulator', ['-p', 'real_time_factor:=1.0',
-                                                 '--params-file', CONFIG], ros_env(), logs)
-    drv, drv_log = _start('vibrobot-driver', ['--params-file', CONFIG], ros_env(), logs)
+    procs = {}
+    for name, extra in (('simulator', ['-p', 'publish_clock:=true']), ('driver', [])):
+        exe = os.path.join(BIN, f'vibrobot-{name}')
+        assert os.access(exe, os.X_OK), f'{exe} missing: run scripts/setup.sh'
+        with open(logs / f'{name}.log', 'w') as log:
+            procs[name] = subprocess.Popen([exe, '--ros-args', '--params-file', CONFIG, *extra],
+                                           env=ros_env(), stdout=log, stderr=subprocess.STDOUT)
     client = Client()
     try:
-        ok = client.spin_until(
-            lambda: client.pub.get_subscription_count() > 0 and len(client.odom) > 10
-            and len(client.joints) > 10, DISCOVERY_TIMEOUT)
-        assert ok, f'no discovery: logs in {logs}'
-        yield sim, drv, client
+        ok = client.spin_until(lambda: (client.pub.get_subscription_count() > 0
+                                        and client.load.service_is_ready() and client.odom
+                                        and client.status), DISCOVERY_TIMEOUT)
+        assert ok, 'nodes not discovered: ' + ''.join(
+            (logs / f'{n}.log').read_text() for n in procs)
+        yield procs, client, logs
     finally:
         client.close()
-        rc_drv = stop_process(drv)
-        rc_sim = stop_process(sim)
-        sim_log.close()
-        drv_log.close()
-        assert rc_sim == 0, (logs / 'vibrobot-simulator.log').read_text()[-3000:]
-        assert rc_drv in (0, -signal.SIGKILL), (logs / 'vibrobot-driver.log').read_text()[-3000:]
+        for proc in procs.values():
+            stop_process(proc, timeout=10.0)
 
 
-def _reset_motion(client):
-    """Stop the motors (0 V) and let them come to rest."""
-    client.command = (MotorCommand.VOLTAGE, (0.0, 0.0, 0.0))
-    client.run_for(0.4)
-
-
-def test_omega_command_moves_at_the_analytic_step_rate(graph):
-    _sim, _drv, client = graph
-    w = 10218.0 * RPM
+def test_omega_command_translates_at_the_step_of_eq38(graph):
+    _, client, _ = graph
+    client.stop()
+    w = 10218.0 * RPM   # the paper's Sec. 7.2 translation, D = -w, F = +w
     client.command = (MotorCommand.OMEGA, (-w, 0.0, w))
-    client.run_for(0.6)                      # the driver settles in ~0.15 s
-    n_volts = len(client.volts)
-    t0 = client.run_for(1.0)
-    rows = np.array([r for r in client.odom if r[0] >= t0])
-    dt = rows[-1, 0] - rows[0, 0]
-    rate = (rows[-1, 1] - rows[0, 1]) / dt
-    # the issue's criterion: the step rate of the analytic x_total (Eq. 39)
-    ideal = x_total(PARAMS.platform, w) * w / (2 * math.pi)
-    assert rate == pytest.approx(ideal, rel=0.05), (rate, ideal)
-    # the core, run here with the mean voltages and angle terms the driver sent
-    sent = np.mean(np.array(client.volts[n_volts:]), axis=0)
-    volts, sin_term, cos_term = sent[0:3], sent[3:6], sent[6:9]
-    room = PARAMS_LIMIT - np.abs(volts[[0, 2]])
-    np.testing.assert_allclose(sin_term[[0, 2]], np.minimum(
-        gravity_compensation_voltage(PARAMS), room), rtol=1e-3)
-    assert sin_term[1] == 0.0 and not np.any(cos_term)
-    core = PlatformSimulator(PARAMS)
-    core.set_voltages(volts, sin_term, cos_term)
-    core.advance_to(0.6)
-    x0 = core.pose[0]
-    core.advance_to(1.6)
-    expected = core.pose[0] - x0
-    assert rate == pytest.approx(expected, rel=0.05), (rate, expected, sent)
-    assert abs(rows[-1, 2] - rows[0, 2]) < 0.02 * abs(rows[-1, 1] - rows[0, 1])
-    speeds = client.mean_speeds(t0, rows[-1, 0])
-    assert speeds[0] == pytest.approx(-w, rel=0.01)
-    assert speeds[2] == pytest.approx(w, rel=0.01)
-    _reset_motion(client)
-
-
-def test_closed_orbit_gives_no_net_motion(graph):
-    _sim, _drv, client = graph
-    w = 9400.0 * RPM
-    client.command = (MotorCommand.OMEGA, (-w, 0.0, w))
-    client.run_for(0.6)
-    t0 = client.run_for(1.0)
-    rows = np.array([r for r in client.odom if r[0] >= t0])
-    x = rows[:, 1]
-    assert np.ptp(x) > 0.3e-6                 # it slides back and forth by ~0.9 um ...
-    # ... with no net motion: a locomotion step would move ~170 * 0.58 um = 100 um in
-    # that second
-    assert abs(x[-1] - x[0]) < 5e-6
-    _reset_motion(client)
+    t0 = client.run_for(1.5)           # synchronous start and spin-up
+    assert client.status[-1].state == BoardStatus.STATE_RUN
+    speed = client.status[-1].speed
+    assert speed[0] == pytest.approx(-w, rel=2e-3) and speed[2] == pytest.approx(w, rel=2e-3)
+    start = len(client.joints)
+    t1 = client.run_for(1.5)
+    odom = {row[0]: row[1:] for row in client.window(t1, t1 + 1.5)}
+    joints = [(stamp_s(j.header.stamp), j.position[2]) for j in client.joints[start:]
+              if stamp_s(j.header.stamp) in odom]
+    client.stop()
+    # odom at 50 Hz samples the platform anywhere within a cycle, where it swings by
+    # microns; compare two samples at the same phase of motor F, far apart
+    pairs = [(abs(math.remainder(b[1] - a[1], 2.0 * math.pi)), a, b)
+             for i, a in enumerate(joints) for b in joints[i + 1:] if b[0] - a[0] >= 1.0]
+    _, (ta, tha), (tb, thb) = min(pairs)
+    revolutions = (thb - tha) / (2.0 * math.pi)
+    dx, dy = odom[tb][0] - odom[ta][0], odom[tb][1] - odom[ta][1]
+    per_rev = dx / revolutions
+    x_total = solve_cycle(PARAMS.platform, w, 'translation').total
+    # the 1.5 V cell leaves the gravity compensation 68 % of its room at this speed: the
+    # step is 2.4 % short of x_total (test_board_firmware: with the whole room, x_total)
+    assert 0.95 * x_total <= per_rev <= 1.0 * x_total
+    assert abs(dy) < 0.02 * dx
+    assert t0 < t1
 
 
 def test_voltage_command_reaches_the_eq11_steady_speed(graph):
-    _sim, _drv, client = graph
-    V = 1.0
-    client.command = (MotorCommand.VOLTAGE, (V, 0.0, -V))
-    client.run_for(0.5)                       # ramp (20 V/s) plus ~5 time constants
-    t0 = client.run_for(0.5)
-    speeds = client.mean_speeds(t0, client.sim_time())
-    expected = steady_state_speed(PARAMS.motor, V)
-    assert speeds[0] == pytest.approx(expected, rel=0.01)
-    assert speeds[2] == pytest.approx(-expected, rel=0.01)
-    assert speeds[1] == 0.0
-    _reset_motion(client)
+    _, client, _ = graph
+    client.stop()
+    client.command = (MotorCommand.VOLTAGE, (1.2, 0.0, -1.2))
+    client.run_for(0.6)      # 15 mechanical time constants (40 ms, Eq. 11)
+    speed = client.status[-1].speed
+    client.stop()
+    expected = steady_state_speed(PARAMS.motor, 1.2)
+    assert speed[0] == pytest.approx(expected, rel=0.01)
+    assert speed[2] == pytest.approx(-expected, rel=0.01)
+    assert speed[1] == 0.0
 
 
-def test_bad_commands_are_rejected_and_the_nodes_keep_running(graph):
-    sim, drv, client = graph
-    w = 10218.0 * RPM
+def test_a_program_runs_on_board_time(graph):
+    _, client, _ = graph
+    client.stop()
+    w = 9800.0 * RPM
+    program = StepProgram(program_id=77, blocks=[
+        MotorBlock(block_id=1, omega=[-w, 0.0, w], revolutions=60, stop_phase=1.0),
+        MotorBlock(block_id=2, omega=[0.0, w, -w], revolutions=30, stop_phase=0.0)])
+    future = client.load.call_async(LoadProgram.Request(program=program))
+    assert client.spin_until(future.done, 10.0) and future.result().accepted
+    assert client.spin_until(lambda: any(m.program_id == 77 and
+                                         m.event == BoardStatus.EVENT_PROGRAM_DONE
+                                         for m in client.status), 60.0)
+    mine = [m for m in client.status if m.program_id == 77 and m.event != 0]
+    events = [m.event for m in mine]
+    assert events[0] == BoardStatus.EVENT_ACCEPTED
+    done = [m for m in mine if m.event == BoardStatus.EVENT_BLOCK_DONE]
+    assert [m.block_id for m in done] == [1, 2]
+    assert 60.0 <= done[0].revolutions <= 61.0 + 1.0 / (2 * math.pi)
+    assert 30.0 <= done[1].revolutions <= 31.0
+    stamps = [stamp_s(m.header.stamp) for m in mine]
+    assert stamps == sorted(stamps)
+
+
+@pytest.mark.parametrize('mode, values, words', [
+    (MotorCommand.OMEGA, (-1.02 * omega_tip(PARAMS.platform), 0.0,
+                          1.02 * omega_tip(PARAMS.platform)), 'translation speed limit'),
+    (MotorCommand.OMEGA, (float('nan'), 0.0, 1000.0), 'must be finite'),
+    (MotorCommand.VOLTAGE, (3.0, 0.0, -3.0), 'voltage limit'),
+])
+def test_refused_commands_never_reach_the_board(graph, mode, values, words):
+    procs, client, logs = graph
+    client.stop()
+    n = len(client.status)
+    for _ in range(3):
+        client.pub.publish(MotorCommand(mode=mode, value=list(values)))
+        client.run_for(0.2)
+    assert not any(m.event == BoardStatus.EVENT_ACCEPTED for m in client.status[n:])
+    assert all(m.state == BoardStatus.STATE_IDLE for m in client.status[n:])
+    assert client.spin_until(lambda: words in (logs / 'driver.log').read_text(), 10.0)
+    assert all(p.poll() is None for p in procs.values())
+
+
+def test_clock_and_diagnostics_follow_simulation_time(graph):
+    _, client, _ = graph
+    assert client.spin_until(lambda: len(client.clock) > 20 and client.diag('simulation')
+                             and client.diag('motor board'), 20.0)
+    assert np.all(np.diff(client.clock) > 0.0)
+    table = {kv.key: kv.value for kv in client.diag('simulation').values}
+    assert 0.5 <= float(table['real_time_factor']) <= 1.5
+    assert client.diag('motor board').message.startswith('board')
+
+
+def test_killing_the_driver_lets_the_board_watchdog_stop_the_motors(graph):
+    procs, client, _ = graph
+    client.stop()
+    w = 9500.0 * RPM
     client.command = (MotorCommand.OMEGA, (-w, 0.0, w))
-    client.run_for(0.5)
-    before = client.mean_speeds(client.sim_time() - 0.1, client.sim_time())
-    # a burst of bad commands in between the good ones
-    for bad in ((math.nan, 0.0, w), (math.inf, 0.0, 0.0), (-1e9, 0.0, 1e9)):
-        client.send(MotorCommand.OMEGA, bad)
-    bad_mode = MotorCommand(mode=7)
-    bad_mode.value = [0.0, 0.0, 0.0]
-    client.pub.publish(bad_mode)
-    client.run_for(0.3)
-    assert sim.poll() is None and drv.poll() is None
-    after = client.mean_speeds(client.sim_time() - 0.1, client.sim_time())
-    # NaN/inf/bad mode rejected; the absurd 1e9 rad/s is clamped below tipping and
-    # replaced at once by the next good command: the speeds stay on target
-    np.testing.assert_allclose(after, before, rtol=0.02, atol=1.0)
-    _reset_motion(client)
-
-
-def test_driver_watchdog_stops_the_motors(graph):
-    _sim, _drv, client = graph
-    w = 10218.0 * RPM
-    client.command = (MotorCommand.OMEGA, (-w, 0.0, w))
-    client.run_for(0.5)
-    client.command = None                     # stop sending: the 0.5 s watchdog trips
     client.run_for(1.0)
-    speeds = client.mean_speeds(client.sim_time() - 0.1, client.sim_time())
-    np.testing.assert_array_equal(speeds, 0.0)
+    assert client.status[-1].state == BoardStatus.STATE_RUN
+    procs['driver'].send_signal(signal.SIGKILL)
+    procs['driver'].wait()
+    client.command = None
+    assert client.spin_until(lambda: any(m.fault == BoardStatus.FAULT_WATCHDOG
+                                         for m in client.status[-20:]), 10.0)
+    assert client.spin_until(lambda: not any(client.joints[-1].velocity), 10.0)
+    fault = [m for m in client.status if m.fault == BoardStatus.FAULT_WATCHDOG][0]
+    assert 'watchdog' in fault.message
 
 
-def test_killing_the_driver_stops_the_motors(graph):
-    sim, drv, client = graph
-    w = 10218.0 * RPM
-    client.command = (MotorCommand.OMEGA, (-w, 0.0, w))
-    client.run_for(0.5)
-    assert abs(client.mean_speeds(client.sim_time() - 0.1, client.sim_time())[0]) > 0.9 * w
-    drv.kill()                                # no 0 V on the way out: a crash
-    drv.wait(timeout=10)
-    client.run_for(1.0)                       # the simulator's watchdog: 0.5 s
-    speeds = client.mean_speeds(client.sim_time() - 0.1, client.sim_time())
-    np.testing.assert_array_equal(speeds, 0.0)
-    assert sim.poll() is None
+def test_sigint_exits_cleanly(graph):
+    procs, _, logs = graph
+    proc = procs['simulator']
+    proc.send_signal(signal.SIGINT)
+    assert proc.wait(timeout=10.0) == 0
+    log = (logs / 'simulator.log').read_text()
+    assert 'Traceback' not in log and 'terminate called' not in log, log
+
+
+@pytest.mark.parametrize('node, args, words', [
+    ('simulator', ['-p', 'a:=0.5'], 'out of range'),
+    ('simulator', ['-p', 'board.voltage_limit:=-1.0'], 'voltage_limit'),
+    ('driver', ['-p', 'board.speed_margin:=2.0'], 'speed_margin'),
+])
+def test_invalid_parameters_at_start_exit_with_the_reason(ros_env, node, args, words):
+    exe = os.path.join(BIN, f'vibrobot-{node}')
+    result = subprocess.run([exe, '--ros-args', *args], env=ros_env(), capture_output=True,
+                            text=True, timeout=60)
+    out = result.stdout + result.stderr
+    assert result.returncode == 2, out
+    assert words in out and 'Traceback' not in out, out
+
+
+def test_installed_layout_for_ros2_run(monkeypatch):
+    share = os.path.join(VENV, 'share')
+    assert os.path.isfile(os.path.join(share, 'ament_index', 'resource_index', 'packages',
+                                       'vibrobot_ros'))
+    assert os.path.isfile(os.path.join(share, 'vibrobot_ros', 'package.xml'))
+    for name in ('simulator', 'driver', 'planner', 'vibrobot-simulator'):
+        exe = os.path.join(VENV, 'lib', 'vibrobot_ros', name)
+        assert os.path.isfile(exe) and os.access(exe, os.X_OK), exe
+    from ament_index_python.packages import get_package_prefix
+    paths = [p for p in os.environ.get('AMENT_PREFIX_PATH', '').split(os.pathsep) if p]
+    monkeypatch.setenv('AMENT_PREFIX_PATH', os.pathsep.join(paths or [VENV]))
+    prefix = get_package_prefix('vibrobot_ros')  # what `ros2 run` resolves
+    assert os.access(os.path.join(prefix, 'lib', 'vibrobot_ros', 'simulator'), os.X_OK)

@@ -23,8 +23,10 @@ from ..board.status import (
 
 __all__ = ['ProgramTracker', 'REST_SPEED', 'TrackedPose']
 
-#: A platform slower than this counts as at rest [m/s and rad/s].
-REST_SPEED = 1e-9
+#: A platform no faster than this counts as at rest [m/s and rad/s].  The simulator's
+#: platform at rest is stuck, its twist exactly 0; a slow creep (1 nm/s moves 20 pm
+#: between two odom messages) is not rest.
+REST_SPEED = 0.0
 
 
 @dataclass(frozen=True)
