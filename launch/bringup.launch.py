@@ -11,9 +11,9 @@ The launch arguments:
 
 - ``backend``: ``sim`` (the ``simulator`` node, default) or ``hardware``
   (the ``hardware_bridge`` node on the motor board at ``port``); the driver
-  and the planner are the same either way: both backends expose the same
-  topics (``/motors/voltage_command`` in; ``/joint_states``, ``/odom``,
-  ``/tf``, ``/diagnostics`` out).
+  and the planner are the same either way: both backends are the motor
+  board (``board/motor_command`` and ``board/program`` in; ``board/status``,
+  ``joint_states``, ``odom``, ``/tf``, ``/diagnostics`` out).
 - ``port``: the motor board's serial device (hardware only; e.g. the path
   ``vibrobot board-emulator --link`` prints).
 - ``params_file``: ROS 2 parameter file for every node (default: the
@@ -71,7 +71,7 @@ def generate_launch_description():
         DeclareLaunchArgument('params_file', default_value='',
                               description='ROS 2 parameter file for all nodes (default: the '
                                           'installed config/platform.yaml)'),
-        DeclareLaunchArgument('pose_topic', default_value='/pose_sensor/pose',
+        DeclareLaunchArgument('pose_topic', default_value='pose_sensor/pose',
                               description='external pose sensor topic, PoseStamped '
                                           '(backend:=hardware)'),
         OpaqueFunction(function=_nodes),

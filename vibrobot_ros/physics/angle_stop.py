@@ -1,25 +1,20 @@
 """
-The angle stop of MotorCommand, as a motor board applies it (ROS-free).
+The angle stop of the motor board's PWM stage (ROS-free).
 
-A run of motor cycles that ends on a zero command ends late when the command
-is late: on a loaded host a zero command now and then reached the motors
-30-150 ms after the planner decided, 5-25 revolutions of extra steps at
-~10,000 rpm.  MotorCommand therefore carries an *angle stop*
-``(stop_sense, stop_motor, stop_angle)``: once motor ``stop_motor`` has
-turned in the sense ``stop_sense`` (+1 counterclockwise, -1 clockwise) to
-``stop_angle`` or past it (its unwrapped shaft angle, the /joint_states
-position [rad]), every motor is driven at 0 V (0 rad/s for ideal speed
-sources), angle-locked terms included, for as long as the commands carry the
-same stop.  A command with another stop, or none (``stop_sense`` 0),
-releases it.  The latch matters: a motor that coasts to rest may swing back
-a little (the eccentric mass's gravity), and must not then be driven again.
+A block of motor revolutions ends at a motor angle (the board's stop phase,
+:mod:`vibrobot_ros.board.program`): the board gives its PWM stage an *angle
+stop* ``(sense, motor, angle)``, and the stage cuts every motor to 0 V (0
+rad/s for ideal speed sources), angle-locked terms included, the instant
+motor ``motor`` has turned in the sense ``sense`` (+1 counterclockwise, -1
+clockwise) to ``angle`` or past it (its unwrapped shaft angle [rad]) -- an
+angle compare, between two control ticks -- and holds them there for as long
+as the same stop is set.  Another stop, or none, releases it.  The latch
+matters: a motor that coasts to rest may swing back a little (the eccentric
+mass's gravity), and must not then be driven again.
 
-:class:`AngleStop` is that latch; the simulator core
-(:class:`~vibrobot_ros.physics.simulation.PlatformSimulator`, which also finds
-the crossing within its integration), the driver (which holds its own output
-at 0 V once it sees the crossing, so it neither winds up nor ramps down from
-the running voltage when the stop is released) and the hardware bridge (for
-boards that cannot stop by themselves) share it.
+:class:`AngleStop` is that latch; the physics core
+(:class:`~vibrobot_ros.physics.simulation.PlatformSimulator`, which finds
+the crossing within its integration) and the board emulator's motors use it.
 """
 
 import math

@@ -306,7 +306,7 @@ class PlatformSimulator:
 
     def set_angle_stop(self, sense=0, motor=0, angle=0.0):
         """
-        Set the angle stop of the motor commands (MotorCommand's ``stop_*`` fields).
+        Set the angle stop of the PWM stage (a motor board's angle compare).
 
         Once motor ``motor`` (0-2 for D-F) has turned in the sense ``sense``
         (+1 counterclockwise, -1 clockwise) to ``angle`` [rad, unwrapped] or
@@ -316,7 +316,7 @@ class PlatformSimulator:
         of the step it is asked for.  ``sense`` 0: no stop.  Another stop, or
         none, releases it; call this before :meth:`set_voltages` /
         :meth:`set_motor_speeds` of the same command, which then apply (see
-        :mod:`vibrobot_ros.control.angle_stop`).  Raises ValueError for an
+        :mod:`vibrobot_ros.physics.angle_stop`).  Raises ValueError for an
         invalid stop.
         """
         spec, reason = check_stop_spec(sense, motor, angle)
