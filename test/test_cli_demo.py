@@ -26,6 +26,8 @@ from nav_msgs.msg import Odometry  # noqa: I100 -- ROS messages after rclpy
 from sensor_msgs.msg import JointState
 from vibrobot_interfaces.msg import LegForces
 
+from vibrobot_ros.cli.demo import DEMO_PUBLISH_RATE_HZ
+
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 VIBROBOT = os.path.join(os.path.dirname(sys.executable), 'vibrobot')
 SHORT_PATH = os.path.join(ROOT, 'config', 'short_path.yaml')
@@ -111,13 +113,14 @@ def test_demo_recording_has_every_topic_at_its_rate(demo_run):
     stamps = [_stamp(m) for m in odom]
     sim_span = stamps[-1] - stamps[0]
     assert sim_span > 1.0
-    # /odom and /joint_states: one per published tick (the demo's 1 kHz of simulation
+    # /odom and /joint_states: one per published tick (the demo's 500 Hz of simulation
     # time), never more (a recorder that could not keep up records fewer)
-    assert len(odom) <= 1000 * sim_span + 2
-    assert len(odom) >= 0.1 * 1000 * sim_span
+    rate = DEMO_PUBLISH_RATE_HZ
+    assert len(odom) <= rate * sim_span + 2
+    assert len(odom) >= 0.1 * rate * sim_span
     joints = [deserialize_message(d, JointState) for _, _, d in topics['/joint_states']]
     joint_span = _stamp(joints[-1]) - _stamp(joints[0])
-    assert 0.1 * 1000 * joint_span <= len(joints) <= 1000 * joint_span + 2
+    assert 0.1 * rate * joint_span <= len(joints) <= rate * joint_span + 2
     # the same ticks: every /odom stamp inside the /joint_states window has its JointState
     joint_stamps = {_stamp(m) for m in joints}
     inside = [t for t in stamps if _stamp(joints[0]) <= t <= _stamp(joints[-1])]

@@ -12,8 +12,8 @@ import math
 import numpy as np
 import pytest
 
-from vibrobot_ros.physics.angle_stop import AngleStop, check_stop_spec
 from vibrobot_ros.params import load_params
+from vibrobot_ros.physics.angle_stop import AngleStop, check_stop_spec
 from vibrobot_ros.physics.motor import gravity_compensation_voltage
 from vibrobot_ros.physics.simulation import PlatformSimulator, STOP_TOLERANCE_RAD
 

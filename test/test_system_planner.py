@@ -119,7 +119,7 @@ class Client(SystemClient):
 
 @pytest.fixture(scope='module')
 def rig(ros_env):
-    """The three node processes (simulator at real_time_factor 0) and a test client."""
+    """Start the three node processes (simulator at real_time_factor 0); yield a client."""
     env = ros_env()
     procs = {}
     for name, extra in (('simulator', ['-p', 'real_time_factor:=0.0']), ('driver', []),

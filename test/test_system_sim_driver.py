@@ -75,7 +75,7 @@ class Client(SystemClient):
             self.joints[-1].velocity), 20.0)
 
     def diag(self, suffix):
-        """The newest /diagnostics status whose name ends with ``suffix`` (or None)."""
+        """Return the newest /diagnostics status whose name ends with ``suffix`` (or None)."""
         for msg in reversed(self.diagnostics):
             for status in msg.status:
                 if status.name.endswith(suffix):

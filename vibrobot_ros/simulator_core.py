@@ -138,7 +138,7 @@ class SimulatorCore:
             reports=reports, events=[(self._t_offset + e[0],) + tuple(e[1:]) for e in events])
 
     def snapshot(self):
-        """A :class:`Snapshot` of now, without advancing (paused or failed)."""
+        """Return a :class:`Snapshot` of now, without advancing (paused or failed)."""
         sim = self.bs.sim
         return Snapshot(t=self.t, pose=sim.pose, twist=sim.body_twist, angles=sim.motor_angles,
                         speeds=sim.motor_speeds, torques=sim.motor_torques(),

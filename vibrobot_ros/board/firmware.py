@@ -408,8 +408,11 @@ class MotorBoard:
         return ''
 
     def reject(self, reason):
-        """Report a host message refused before it reached the board (e.g. bytes that do not
-        decode); return the reason."""
+        """
+        Report a host message refused before it reached the board; return the reason.
+
+        E.g. bytes that do not decode, checked by the node that received them.
+        """
         self._report(EV_REJECTED, reason)
         return reason
 
@@ -493,7 +496,7 @@ class MotorBoard:
         return float(np.max(np.abs(self._avg))) < self.config.stopped_speed
 
     def _coasted(self):
-        """The motors are at rest after a cut: the block is done, start the next one."""
+        """End the block whose motors came to rest after the cut; report it."""
         self._stop_angle = None
         self._out.stop = None
         block = self._block
@@ -653,7 +656,7 @@ class MotorBoard:
 
     def _drive(self):
         """
-        The speed loop: setpoints to voltages (DC) or speeds (ideal sources).
+        Run the speed loop: setpoints to voltages (DC) or speeds (ideal sources).
 
         A motor the phase lock slows gets the voltage cap of its slower speed
         limit, so the lock still acts when the loop asks for more than the cap

@@ -154,6 +154,6 @@ class SpeedLimits:
         return ''
 
     def voltage_cap(self, pattern):
-        """The steady-state voltage of a pattern's speed limit, at most ``voltage_limit`` [V]."""
+        """Return the steady-state voltage of a pattern's speed limit, <= voltage_limit [V]."""
         return min(self.voltage_limit, voltage_for_speed(self.params.motor,
                                                          self.speed_limit(pattern)))

@@ -35,9 +35,10 @@ __all__ = ['add_parser', 'run', 'write_params']
 
 DEFAULT_PATH = 'paper_path.yaml'
 PROGRESS_PERIOD_S = 1.0
-#: The demo's simulator publishes odom and joint_states at 1 kHz (its plots show single
-#: steps) and leg_forces at 100 Hz; the nodes' defaults are 50 Hz.
-DEMO_PUBLISH_RATE_HZ = 1000.0
+#: The demo's simulator publishes odom and joint_states at 500 Hz (its plots show single
+#: steps, ~170 a second, with three samples each) and leg_forces at 100 Hz; the nodes'
+#: defaults are 50 Hz.
+DEMO_PUBLISH_RATE_HZ = 500.0
 DEMO_LEG_FORCES_RATE_HZ = 100.0
 STARTUP_TIMEOUT_S = 90.0
 
@@ -117,7 +118,6 @@ def run(args, params):
         group.start('recorder', 'vibrobot_ros.cli',
                     ['record', '-o', os.path.join(out, 'recording')])
         common = ['--params-file', params_file]
-        # odom at 1 kHz: the x(t) plot zooms on single steps (~170 per second)
         group.start_node('simulator', common + [
             '-p', f'real_time_factor:={args.real_time_factor}',
             '-p', f'publish_rate_hz:={DEMO_PUBLISH_RATE_HZ}',

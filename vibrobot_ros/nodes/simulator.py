@@ -58,8 +58,8 @@ from .board_messages import decode_program, program_from_msg, status_to_msg
 from .common import (
     check_board_update, check_platform_update, declare_board_parameters,
     declare_platform_parameters, decode_motor_command, DEFAULT_QOS, double_descriptor,
-    MOTOR_NAMES, run_until_signal, stamp_from_seconds, validate_angle_terms,
-    validate_motor_command,
+    MOTOR_NAMES, run_until_signal, stamp_from_seconds, subnormal_reason,
+    validate_angle_terms, validate_motor_command,
 )
 from ..board.limits import MOTORS
 from ..board.status import BoardStatus as BoardReport
@@ -249,6 +249,9 @@ class SimulatorNode(Node):
             ok, reason, values = validate_motor_command(msg)
             if ok:
                 ok, reason, sin_term, cos_term = validate_angle_terms(msg)
+            if ok:   # a short array from a publisher without field checks
+                reason = subnormal_reason((('value', values), ('sin_term', sin_term),
+                                           ('cos_term', cos_term)))
         if reason:
             self._refuse('MotorCommand on board/motor_command', reason)
             return
@@ -346,6 +349,8 @@ class SimulatorNode(Node):
                 continue
             try:
                 with self._lock:
+                    if self._paused:   # paused since the check above: not one tick more
+                        continue
                     self._apply_inbox()
                     snap = self._core.step()
             except Exception as exc:  # noqa: BLE001 -- keep the node up, say why
@@ -434,7 +439,7 @@ class SimulatorNode(Node):
             self._legs_pub.publish(legs)
 
     def _offset(self, report):
-        """A board report on the published clock (board time restarts at a reset)."""
+        """Return a board report on the published clock (board time restarts at a reset)."""
         shift = self._core.t - self._core.bs.t
         if not shift:
             return report

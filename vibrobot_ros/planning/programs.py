@@ -85,7 +85,7 @@ def segment_targets(segments, start):
 
 
 def _to_body(pose, vector_world):
-    """The world vector (dx, dy, dpsi) in the body frame of ``pose``."""
+    """Return the world vector (dx, dy, dpsi) in the body frame of ``pose``."""
     c, s = math.cos(pose[2]), math.sin(pose[2])
     dx, dy, dpsi = vector_world
     return np.array([c * dx + s * dy, -s * dx + c * dy, dpsi])
