@@ -2,44 +2,103 @@
 In-process tests of the driver node (vibrobot_ros.nodes.driver).
 
 Each test gets its own rclpy context on this module's ROS_DOMAIN_ID, the driver
-and a helper node in the same context (publishing /motor_command and
-/joint_states, subscribing /motors/voltage_command and /diagnostics), spun by
-one SingleThreadedExecutor with spin_once.  Discovery is waited on by
-publisher/subscription counts, never by fixed sleeps.
+and a helper node in the same context, spun by one SingleThreadedExecutor with
+``spin_once``.  The helper stands on both sides of the driver: it publishes
+``motor_command`` (as a host) and ``board/status`` (as a board), calls
+``load_program``, and records the serialized bytes the driver sends the board
+on ``board/motor_command`` and ``board/program`` (raw subscriptions, decoded by
+the test: "forwarded unchanged" is checked field by field, exactly; the CDR
+padding bytes are undefined) and ``/diagnostics``.  Discovery is
+waited on by publisher and subscription counts and ``wait_for_service``, never
+by fixed sleeps; a refusal is checked by sending a valid message after it and
+seeing that one arrive first.
 """
 
 import math
 import time
 
-import numpy as np
 import pytest
 import rclpy
 from rclpy.exceptions import ParameterException
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
-from rclpy.qos import qos_profile_sensor_data, QoSProfile, ReliabilityPolicy
-from rclpy.serialization import serialize_message
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rclpy.serialization import deserialize_message, serialize_message
 
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus  # noqa: I100
-from sensor_msgs.msg import JointState
-from vibrobot_interfaces.msg import MotorCommand
+from builtin_interfaces.msg import Time  # noqa: I100 -- ROS messages after rclpy
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from vibrobot_interfaces.msg import BoardStatus, MotorBlock, MotorCommand, StepProgram
+from vibrobot_interfaces.srv import LoadProgram
 
-from vibrobot_ros.analysis import omega_tip
-from vibrobot_ros.nodes.common import DEFAULT_QOS, MOTOR_NAMES
+from vibrobot_ros.analysis import omega_hop, omega_tip
+from vibrobot_ros.board import BoardConfig
+from vibrobot_ros.nodes.common import DEFAULT_QOS, RANGE_HIGH_FINITE
 from vibrobot_ros.nodes.driver import DriverNode
-from vibrobot_ros.params import load_params
-from vibrobot_ros.physics.motor import gravity_compensation_voltage, voltage_for_speed
-from vibrobot_ros.physics.simulation import PlatformSimulator
+from vibrobot_ros.params import load_params, PARAMETER_SCHEMA, params_from_mapping
+from vibrobot_ros.physics.motor import gravity_compensation_voltage
 
 RPM = 2.0 * math.pi / 60.0
+TWO_PI = 2.0 * math.pi
 PARAMS = load_params()
-TIMEOUT = 10.0  # s, wall: discovery and waits
-# The helper keeps every output message even when it spins late (a loaded machine).
+TIP = omega_tip(PARAMS.platform)
+HOP = omega_hop(PARAMS.platform)
+TIP_LIMIT = 0.97 * TIP       # board.speed_margin 0.03 below omega_tip (translation)
+HOP_LIMIT = 0.97 * HOP       # ... below omega_hop (rotation)
+W = 10218.0 * RPM            # the paper's D/F translation (Sec. 7.2)
+W_ROT = 9300.0 * RPM
+VG = gravity_compensation_voltage(PARAMS)
+TIMEOUT = 20.0               # s, wall: discovery and waits on a busy 2-core machine
+# What a float64[3] set to 2 values usually carries in its third entry: Kilted's
+# serializer (no field checks unless ROS_PYTHON_CHECK_FIELDS=1) reads 8 bytes past the
+# 2-element numpy buffer.  Those bytes are whatever the heap holds, so the tests send
+# this value instead of a short array, to be the same on every run.
+SHORT_ARRAY_GARBAGE = 1.6e-322
+# The helper keeps every message even when it spins late (a loaded machine).
 RECORD_QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
 
 
-def stamp(msg):
-    return msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
+def command(mode, value, sin_term=None, cos_term=None, stamp_s=None):
+    msg = MotorCommand(mode=mode)
+    msg.value = [float(v) for v in value]   # Kilted: no field checks, whatever is given
+    if sin_term is not None:
+        msg.sin_term = [float(v) for v in sin_term]
+    if cos_term is not None:
+        msg.cos_term = [float(v) for v in cos_term]
+    if stamp_s is not None:
+        msg.header.stamp = Time(sec=int(stamp_s), nanosec=int(1e9 * (stamp_s % 1.0)))
+        msg.header.frame_id = 'host'
+    return msg
+
+
+def omega(*values):
+    return command(MotorCommand.OMEGA, values)
+
+
+def volts(value, sin_term=None, cos_term=None):
+    return command(MotorCommand.VOLTAGE, value, sin_term, cos_term)
+
+
+def block(omega_, revolutions, stop_phase=0.0, block_id=0):
+    msg = MotorBlock(block_id=block_id, revolutions=revolutions, stop_phase=stop_phase)
+    msg.omega = [float(w) for w in omega_]
+    return msg
+
+
+def program(program_id, *blocks, append=False):
+    return StepProgram(program_id=program_id, append=append, blocks=list(blocks))
+
+
+def command_fields(msg):
+    """Return every field of a MotorCommand, to compare sent and forwarded ones exactly."""
+    return (msg.header.stamp.sec, msg.header.stamp.nanosec, msg.header.frame_id, msg.mode,
+            list(msg.value), list(msg.sin_term), list(msg.cos_term))
+
+
+def program_fields(msg):
+    """Return every field of a StepProgram, to compare sent and forwarded ones exactly."""
+    return (msg.header.stamp.sec, msg.header.stamp.nanosec, msg.header.frame_id,
+            msg.program_id, msg.append,
+            [(b.block_id, list(b.omega), b.revolutions, b.stop_phase) for b in msg.blocks])
 
 
 class Harness:
@@ -55,21 +114,26 @@ class Harness:
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
         self.executor.add_node(self.helper)
-        self.outputs = []
-        self.diagnostics = []
-        self.command_pub = self.helper.create_publisher(MotorCommand, '/motor_command',
+        self.forwarded, self.programs, self.diagnostics = [], [], []
+        self.command_pub = self.helper.create_publisher(MotorCommand, 'motor_command',
                                                         DEFAULT_QOS)
-        self.joint_pub = self.helper.create_publisher(JointState, '/joint_states',
-                                                      qos_profile_sensor_data)
-        self.output_sub = self.helper.create_subscription(
-            MotorCommand, '/motors/voltage_command', self.outputs.append, RECORD_QOS)
+        self.status_pub = self.helper.create_publisher(BoardStatus, 'board/status',
+                                                       DEFAULT_QOS)
+        self.forwarded_sub = self.helper.create_subscription(
+            MotorCommand, 'board/motor_command', self.forwarded.append, RECORD_QOS, raw=True)
+        self.program_sub = self.helper.create_subscription(
+            StepProgram, 'board/program', self.programs.append, RECORD_QOS, raw=True)
         self.diag_sub = self.helper.create_subscription(
-            DiagnosticArray, '/diagnostics', self.diagnostics.append, DEFAULT_QOS)
-        assert self.spin_until(lambda: (
-            self.command_pub.get_subscription_count() > 0
-            and self.joint_pub.get_subscription_count() > 0
-            and self.output_sub.get_publisher_count() > 0
-            and self.diag_sub.get_publisher_count() > 0 and self.outputs)), 'no discovery'
+            DiagnosticArray, '/diagnostics', self.diagnostics.append, RECORD_QOS)
+        self.load_client = self.helper.create_client(LoadProgram, 'load_program')
+        if not (self.load_client.wait_for_service(timeout_sec=TIMEOUT) and self.spin_until(
+                lambda: (self.command_pub.get_subscription_count() > 0
+                         and self.status_pub.get_subscription_count() > 0
+                         and self.forwarded_sub.get_publisher_count() > 0
+                         and self.program_sub.get_publisher_count() > 0
+                         and self.diag_sub.get_publisher_count() > 0))):
+            self.close()
+            raise AssertionError('no discovery of the driver node')
 
     def close(self):
         self.executor.shutdown()
@@ -77,43 +141,45 @@ class Harness:
         self.helper.destroy_node()
         rclpy.try_shutdown(context=self.context)
 
-    def spin_until(self, predicate, timeout=TIMEOUT, every=None):
-        """Spin until predicate() holds; call every() (e.g. a publisher) each 20 ms."""
+    def spin_until(self, predicate, timeout=TIMEOUT):
         deadline = time.monotonic() + timeout
-        next_call = 0.0
         while time.monotonic() < deadline:
-            if every is not None and time.monotonic() >= next_call:
-                every()
-                next_call = time.monotonic() + 0.02
             if predicate():
                 return True
             self.executor.spin_once(timeout_sec=0.005)
         return predicate()
 
-    def spin_for(self, duration, every=None):
-        self.spin_until(lambda: False, timeout=duration, every=every)
+    def spin_for(self, duration):
+        self.spin_until(lambda: False, timeout=duration)
 
-    def command(self, values, mode=MotorCommand.VOLTAGE, sin_term=None, cos_term=None):
-        msg = MotorCommand(mode=mode)
-        msg.value = values  # no field checks in Kilted: whatever the caller gives
-        if sin_term is not None:
-            msg.sin_term = sin_term
-        if cos_term is not None:
-            msg.cos_term = cos_term
-        self.command_pub.publish(msg)
+    def send(self, message):
+        """Publish a MotorCommand (or serialized bytes) on motor_command."""
+        self.command_pub.publish(message)
 
-    def output(self):
-        return np.array(self.outputs[-1].value)
+    def wait_forwarded(self, count):
+        assert self.spin_until(lambda: len(self.forwarded) >= count), \
+            f'{len(self.forwarded)} of {count} commands reached board/motor_command'
 
-    def wait_output(self, expected, every=None, atol=1e-9, timeout=TIMEOUT):
-        expected = np.asarray(expected, dtype=float)
-        return self.spin_until(lambda: np.allclose(self.output(), expected, atol=atol, rtol=0),
-                               timeout=timeout, every=every)
+    def forwarded_command(self, k=-1):
+        return deserialize_message(self.forwarded[k], MotorCommand)
 
-    def last_status(self):
-        assert self.diagnostics, 'no /diagnostics'
-        (status,) = self.diagnostics[-1].status
-        return status
+    def forwarded_fields(self):
+        return [command_fields(deserialize_message(b, MotorCommand)) for b in self.forwarded]
+
+    def program_fields(self):
+        return [program_fields(deserialize_message(b, StepProgram)) for b in self.programs]
+
+    def load(self, program_msg):
+        future = self.load_client.call_async(LoadProgram.Request(program=program_msg))
+        assert self.spin_until(future.done), 'load_program did not answer'
+        return future.result()
+
+    def wait_diagnostics(self, predicate, since=0):
+        def found():
+            return any(predicate(s) for d in self.diagnostics[since:] for s in d.status)
+        assert self.spin_until(found), \
+            f'no such /diagnostics; last: {self.diagnostics[-1:] if self.diagnostics else None}'
+        return next(s for d in self.diagnostics[since:] for s in d.status if predicate(s))
 
 
 @pytest.fixture
@@ -129,324 +195,382 @@ def make(ros_domain_id):
         harness.close()
 
 
-def test_idle_output_is_zero_volts(make):
+# -- parameters -----------------------------------------------------------------------
+
+def test_parameters_are_declared_with_descriptors(make):
     h = make()
-    msg = h.outputs[-1]
-    assert msg.mode == MotorCommand.VOLTAGE
-    np.testing.assert_array_equal(msg.value, 0.0)
-    assert h.spin_until(lambda: h.diagnostics)
-    status = h.last_status()
-    assert status.level == DiagnosticStatus.OK and status.name == 'driver: motors'
-    assert status.message == 'idle'
-
-
-def test_voltage_command_passes_through_with_the_ramp(make):
-    h = make()
-    target = [-1.2, 0.0, 1.2]
-    start = len(h.outputs)
-    assert h.wait_output(target, every=lambda: h.command(target))
-    # ramped at 20 V/s (stamps are the driver's clock)
-    msgs = h.outputs[start:]
-    ns = np.array([m.header.stamp.sec * 10 ** 9 + m.header.stamp.nanosec for m in msgs])
-    t = (ns - ns[0]) * 1e-9  # not float seconds since 1970: those resolve only 0.2 us
-    v = np.array([m.value for m in msgs])
-    rate = np.abs(np.diff(v, axis=0)).max(axis=1) / np.maximum(np.diff(t), 1e-9)
-    assert np.max(rate) <= 20.0 * (1 + 1e-6), rate  # stamped with the control time
-    # 60 ms of ramp: about 30 steps at 500 Hz (fewer if the loop skipped ticks)
-    assert np.count_nonzero(np.abs(np.diff(v[:, 2])) > 0) >= 10, v[:, 2]
-    assert h.node.controller.mode == 'voltage'
-    assert not h.node.controller.last_report.any_clamped
-
-
-def test_voltage_over_the_limit_is_clamped_and_reported(make):
-    h = make(voltage_limit=1.2, ramp_rate_v_per_s=1000.0)
-    command = [2.0, 0.0, -2.0]
-    assert h.wait_output([1.2, 0.0, -1.2], every=lambda: h.command(command))
-    assert h.spin_until(lambda: h.diagnostics and h.last_status().level == DiagnosticStatus.WARN)
-    status = h.last_status()
-    assert 'command clamped' in status.message and 'voltage limit 1.2 V' in status.message
-    values = {kv.key: kv.value for kv in status.values}
-    assert values['commands clamped'] != '0' and values['mode'] == 'voltage'
-
-
-def test_omega_above_omega_tip_is_clamped(make):
-    h = make()
-    ask = 12000.0 * RPM
-    h.command([-ask, 0.0, ask], mode=MotorCommand.OMEGA)
-    assert h.spin_until(lambda: h.node.controller.mode == 'omega')
-    limit = 0.97 * omega_tip(PARAMS.platform)
-    np.testing.assert_allclose(h.node.controller.target, [-limit, 0.0, limit])
-    report = h.node.controller.last_report
-    assert report.pattern == 'translation' and 'omega_tip' in report.message
-
-
-def test_bad_commands_are_rejected_and_the_last_output_kept(make):
-    h = make(ramp_rate_v_per_s=1000.0, command_timeout_s=5.0)
-    good = [1.0, 0.0, -1.0]
-    assert h.wait_output(good, every=lambda: h.command(good))
     node = h.node
-    rejected = node.rejected_count
-
-    def bad(send, field):
-        before = node.rejected_count
-        send()
-        assert h.spin_until(lambda: node.rejected_count > before), f'{field} not rejected'
-        assert f"field '{field}" in node.last_rejection, node.last_rejection
-
-    bad(lambda: h.command([math.nan, 0.0, 0.0]), 'value[0]')
-    bad(lambda: h.command([0.0, 0.0, math.inf], mode=MotorCommand.OMEGA), 'value[2]')
-    bad(lambda: h.command([1.0, 1.0, 1.0], mode=7), 'mode')
-    # serialized messages with too few or too many bytes for float64[3]
-    wire = serialize_message(MotorCommand(mode=MotorCommand.VOLTAGE, value=[0.1, 0.2, 0.3]))
-    bad(lambda: h.command_pub.publish(wire[:-8]), 'value')
-    bad(lambda: h.command_pub.publish(wire + bytes(16)), 'value')
-    # what Kilted puts on the wire for a 2-entry value (it reads past the array)
-    bad(lambda: node.motor_command_callback(serialize_message(
-        MotorCommand(value=[0.5, 5e-324, 0.0]))), 'value[1]')
-    # a message object whose array has the wrong length (no field checks in Kilted)
-    bad(lambda: node.handle_motor_command(MotorCommand(value=[0.5, 0.5])), 'value')
-    # angle-locked terms: finite, and only in VOLTAGE mode
-    bad(lambda: h.command(good, sin_term=[0.0, math.nan, 0.0]), 'sin_term[1]')
-    bad(lambda: h.command(good, cos_term=[0.0, 0.0, -math.inf]), 'cos_term[2]')
-    bad(lambda: h.command([-900.0, 0.0, 900.0], mode=MotorCommand.OMEGA,
-                          sin_term=[0.1, 0.0, 0.1]), 'sin_term')
-    bad(lambda: node.motor_command_callback(serialize_message(
-        MotorCommand(value=[0.5, 0.0, 0.0], sin_term=[0.1, 1e-310, 0.0]))), 'sin_term[1]')
-    assert node.rejected_count == rejected + 11
-    # still publishing the last safe output
-    n = len(h.outputs)
-    assert h.spin_until(lambda: len(h.outputs) > n + 20)
-    np.testing.assert_allclose(h.output(), good)
-    assert node.controller.mode == 'voltage'
-    assert h.spin_until(lambda: h.diagnostics and 'rejected' in h.last_status().message)
-    assert h.last_status().level == DiagnosticStatus.WARN
-    # a valid message that follows is used
-    assert h.wait_output([0.5, 0.0, 0.0], every=lambda: h.command([0.5, 0.0, 0.0]))
+    for key, spec in PARAMETER_SCHEMA.items():
+        desc = node.describe_parameter(key)
+        assert not desc.read_only and spec.unit in desc.description, key
+        (rng,) = desc.floating_point_range
+        assert rng.from_value == spec.low
+        assert rng.to_value == (spec.high if math.isfinite(spec.high) else RANGE_HIGH_FINITE)
+    for name, value in BoardConfig().as_dict().items():
+        assert node.get_parameter(f'board.{name}').value == value, name
+    assert node.get_parameter('command_timeout_s').value == 0.5
+    assert node.describe_parameter('command_timeout_s').floating_point_range
 
 
-def test_watchdog_sets_zero_volts_after_the_timeout(make):
-    h = make(command_timeout_s=0.3, ramp_rate_v_per_s=1000.0)
-    h.command([1.0, -1.0, 0.0])
-    assert h.wait_output([1.0, -1.0, 0.0])
-    t_command = node_time = h.node.get_clock().now().nanoseconds * 1e-9
-    assert h.wait_output([0.0, 0.0, 0.0], timeout=3.0)
-    first_zero = stamp(h.outputs[-1])
-    # the command arrived before t_command; the timeout counts from its arrival
-    assert first_zero - node_time <= 0.3 + 0.1
-    assert first_zero - t_command >= 0.3 - 0.1
-    assert h.node.controller.watchdog_tripped
-    assert h.spin_until(lambda: h.diagnostics and 'watchdog' in h.last_status().message)
-    # a new command resumes
-    assert h.wait_output([0.5, 0.0, 0.0], every=lambda: h.command([0.5, 0.0, 0.0]))
-
-
-def joint_state(t, theta, omega, stamp_s=None):
-    msg = JointState(name=list(MOTOR_NAMES), position=[float(v) for v in theta],
-                     velocity=[float(v) for v in omega])
-    s = t if stamp_s is None else stamp_s
-    msg.header.stamp.sec = int(s)
-    msg.header.stamp.nanosec = int(round((s - int(s)) * 1e9))
-    return msg
-
-
-def test_omega_closed_loop_through_topics(make):
-    # The test plays the plant: PlatformSimulator driven by /motors/voltage_command
-    # (advanced by the wall time between commands), publishing /joint_states.
-    h = make(command_timeout_s=5.0)
-    sim = PlatformSimulator(PARAMS)
-    sim.set_voltages((0.0, 0.0, 0.0))
-    w = 10218.0 * RPM
-    t0 = time.monotonic()
-    log = []
-
-    def plant(msg):
-        sim.set_voltages(np.array(msg.value), np.array(msg.sin_term),
-                         np.array(msg.cos_term))
-        sim.advance_to(min(time.monotonic() - t0, sim.t + 0.02))
-        log.append((sim.t, sim.motor_angles))
-        h.joint_pub.publish(joint_state(sim.t, sim.motor_angles, sim.motor_speeds,
-                                        stamp_s=1000.0 + sim.t))
-    h.helper.create_subscription(MotorCommand, '/motors/voltage_command', plant, DEFAULT_QOS)
-    h.command([-w, 0.0, w], mode=MotorCommand.OMEGA)
-    assert h.spin_until(lambda: sim.t > 1.0, timeout=20.0)
-    avg = h.node.controller.average_speed
-    np.testing.assert_allclose(np.abs(avg[[0, 2]]), w, rtol=0.01)
-    assert avg[1] == 0.0
-    assert h.node.controller.feedback_active
-    # the plant's own average speed over its last 0.2 s
-    t = np.array([x[0] for x in log])
-    th = np.array([x[1] for x in log])
-    sel = t > t[-1] - 0.2
-    speed = (th[sel][-1] - th[sel][0]) / (t[sel][-1] - t[sel][0])
-    np.testing.assert_allclose(np.abs(speed[[0, 2]]), w, rtol=0.01)
-    np.testing.assert_allclose(np.abs(h.output()[[0, 2]]), voltage_for_speed(PARAMS.motor, w),
-                               rtol=0.02)
-    # the output carries the gravity compensation: (R/k_T) m g r, or what the 1.5 V
-    # limit leaves of it (Eq. 11); motor E, commanded 0, gets none
-    last = h.outputs[-1]
-    room = 1.5 - np.abs(np.array(last.value))
-    np.testing.assert_allclose(np.array(last.sin_term)[[0, 2]], np.minimum(
-        gravity_compensation_voltage(PARAMS), room[[0, 2]]), rtol=1e-9)
-    assert last.sin_term[1] == 0.0 and not np.any(last.cos_term)
-
-
-def test_voltage_command_angle_terms_reach_the_output(make):
-    h = make(ramp_rate_v_per_s=1000.0, command_timeout_s=5.0)
-
-    def send():
-        h.command([1.0, 0.0, -1.0], sin_term=[0.1, 0.0, 0.2], cos_term=[0.0, 0.05, 0.0])
-    assert h.spin_until(lambda: h.outputs and np.allclose(h.outputs[-1].sin_term,
-                                                          [0.1, 0.0, 0.2]), every=send)
-    np.testing.assert_allclose(h.outputs[-1].cos_term, [0.0, 0.05, 0.0])
-    np.testing.assert_allclose(h.output(), [1.0, 0.0, -1.0])
-
-
-def test_fake_joint_states_feed_the_speed_loop(make):
-    h = make(command_timeout_s=5.0, ramp_rate_v_per_s=1000.0)
-    w = 800.0
-    v_ff = voltage_for_speed(PARAMS.motor, w)
-    state = {'t': 0.0, 'theta': 0.0, 'wall': time.monotonic()}
-
-    def publish(speed):
-        def send():  # motor D at a constant speed, its angle continuous
-            now = time.monotonic()
-            state['t'] += now - state['wall']
-            state['theta'] += speed * (now - state['wall'])
-            state['wall'] = now
-            h.joint_pub.publish(joint_state(state['t'], [state['theta'], 0.0, 0.0],
-                                            [speed, 0.0, 0.0]))
-            h.command([w, 0.0, 0.0], mode=MotorCommand.OMEGA)
-        return send
-    # measured on target: output is the feed-forward voltage
-    assert h.spin_until(lambda: h.node.controller.feedback_active, every=publish(w))
-    h.spin_for(0.3, every=publish(w))
-    assert h.output()[0] == pytest.approx(v_ff, abs=2e-3)
-    # measured 2 % slow: P and I push the voltage up
-    h.spin_for(0.3, every=publish(0.98 * w))
-    assert h.output()[0] > v_ff + 0.02
-    np.testing.assert_allclose(h.node.controller.average_speed[0], 0.98 * w, rtol=1e-6)
-
-
-def test_angle_stop_goes_out_and_the_driver_holds_0v_once_it_sees_the_angle(make):
-    # The planner's OMEGA command carries an angle stop: every output carries it (the board
-    # applies it); once /joint_states shows the angle reached the driver holds 0 V as well,
-    # for as long as the commands carry that stop, and a new stop starts from 0 V, not
-    # from the running voltage.
-    h = make(command_timeout_s=5.0, ramp_rate_v_per_s=1000.0)
-    w = 800.0
-    state = {'t': 0.0, 'theta': 0.0, 'wall': time.monotonic(), 'stop': 30.0}
-
-    def send():   # motor F at a constant speed; the command stops it at 'stop' rad
-        now = time.monotonic()
-        state['t'] += now - state['wall']
-        state['theta'] += w * (now - state['wall'])
-        state['wall'] = now
-        h.joint_pub.publish(joint_state(state['t'], [0.0, 0.0, state['theta']],
-                                        [0.0, 0.0, w]))
-        msg = MotorCommand(mode=MotorCommand.OMEGA, value=[0.0, 0.0, w],
-                           stop_sense=MotorCommand.STOP_CCW, stop_motor=2,
-                           stop_angle=state['stop'])
-        h.command_pub.publish(msg)
-    assert h.spin_until(lambda: h.output()[2] > 0.1, every=send)
-    out = h.outputs[-1]
-    assert (out.stop_sense, out.stop_motor, out.stop_angle) == (1, 2, 30.0)
-    # the motor passes 30 rad after ~37 ms; the board would cut it there, and so does
-    # the driver once it sees it
-    assert h.spin_until(lambda: state['theta'] > 30.0 and h.output()[2] == 0.0, every=send)
-    h.spin_for(0.2, every=send)
-    assert h.output()[2] == 0.0 and h.outputs[-1].stop_angle == 30.0
-    assert h.node.controller.mode == 'idle'
-    h.node._publish_diagnostics()
-    assert h.spin_until(lambda: h.diagnostics and any(
-        kv.key == 'angle stop' and 'reached' in kv.value
-        for kv in h.diagnostics[-1].status[0].values))
-    # a new stop further on: the output starts again from 0 V at the ramp rate
-    state['stop'] = state['theta'] + 1000.0
-    n = len(h.outputs)
-    assert h.spin_until(lambda: h.output()[2] > 0.1, every=send)
-    ramp = [m.value[2] for m in h.outputs[n:]]
-    assert ramp[0] < 0.05          # 1000 V/s over one 2 ms period from 0 V
-    # bad stops are refused by field name; the last good command stays in force
-    rejected = h.node.rejected_count
-    for field, value in (('stop_sense', 2), ('stop_motor', 3), ('stop_angle', math.nan)):
-        bad = MotorCommand(mode=MotorCommand.OMEGA, value=[0.0, 0.0, w], stop_sense=1)
-        setattr(bad, field, value)
-        h.node.handle_motor_command(bad)
-        assert f"'{field}'" in h.node.last_rejection
-    assert h.node.rejected_count == rejected + 3
-    assert h.outputs[-1].stop_angle == state['stop']
-
-
-def test_bad_joint_states_are_ignored(make):
-    h = make(command_timeout_s=5.0)
-    h.command([800.0, 0.0, 0.0], mode=MotorCommand.OMEGA)
-    assert h.spin_until(lambda: h.node.controller.mode == 'omega')
-    bad = [
-        JointState(name=['motor_d', 'motor_e'], position=[0.0, 0.0], velocity=[0.0, 0.0]),
-        JointState(name=list(MOTOR_NAMES), position=[0.0, math.nan, 0.0]),
-        JointState(name=list(MOTOR_NAMES), position=[0.0, 0.0], velocity=[1.0, 1.0, 1.0]),
-        JointState(name=list(MOTOR_NAMES)),
-    ]
-    for msg in bad:
-        h.joint_pub.publish(msg)
-    h.spin_for(0.2, every=lambda: h.command([800.0, 0.0, 0.0], mode=MotorCommand.OMEGA))
-    assert h.node.joint_sample is None
-    assert not h.node.controller.feedback_active
-    assert h.spin_until(lambda: h.diagnostics and 'feed-forward only' in h.last_status().message)
-    # a good one in a different order of names is used
-    msg = JointState(name=['motor_f', 'motor_d', 'motor_e'], position=[3.0, 1.0, 2.0],
-                     velocity=[0.0, 800.0, 0.0])
-    h.joint_pub.publish(msg)
-    assert h.spin_until(lambda: h.node.joint_sample is not None)
-    np.testing.assert_allclose(h.node.joint_sample[2], [1.0, 2.0, 3.0])
-
-
-@pytest.mark.parametrize('name, value, why', [
-    ('voltage_limit', 5.0, 'range'),
-    ('speed_margin', -0.1, 'range'),
-    ('ramp_rate_v_per_s', 0.0, 'range'),
-    ('command_timeout_s', 0.002, 'two control periods'),
-    ('control_rate_hz', 100.0, 'read-only'),
-    ('voltage_limit', 'high', 'type'),
-    ('mu', 0.0, "'mu'"),
-    ('a', 0.5, 'range'),
+@pytest.mark.parametrize('name, value, words', [
+    ('mu', -1.0, 'mu out of range'),
+    ('a', 0.5, 'a out of range'),
+    ('M', 0.0, "'M'"),                             # open bound: the core's check
+    ('mu', math.nan, 'mu out of range'),
+    ('board.voltage_limit', 0.0, 'voltage_limit'),   # (0, 100]: open at 0
+    ('board.status_rate_hz', 5000.0, 'status_rate_hz'),   # above rate_hz
+    ('board.speed_margin', 1.5, 'speed_margin out of range'),
+    ('command_timeout_s', -1.0, 'command_timeout_s out of range'),
+    ('command_timeout_s', math.nan, 'command_timeout_s out of range'),
 ])
-def test_invalid_parameter_sets_are_refused(make, name, value, why):
+def test_invalid_parameter_set_is_refused_with_a_reason(make, name, value, words):
     h = make()
     before = h.node.get_parameter(name).value
     (result,) = h.node.set_parameters([Parameter(name, value=value)])
     assert not result.successful
-    assert why.lower() in result.reason.lower() or why == 'type', result.reason
+    assert words in result.reason, result.reason
     assert h.node.get_parameter(name).value == before
-    assert h.node.controller.config.voltage_limit == 1.5
+    assert h.node._limits.speed_margin == 0.03 and h.node._limits.voltage_limit == 1.5
+    assert h.node._limits.omega_tip == TIP
+    # the limits in use are unchanged: the boundary command still passes
+    h.send(omega(-0.995 * TIP_LIMIT, 0.0, 0.995 * TIP_LIMIT))
+    h.wait_forwarded(1)
 
 
-def test_valid_parameter_sets_apply_at_run_time(make):
-    h = make()
-    results = h.node.set_parameters([Parameter('voltage_limit', value=1.0),
-                                     Parameter('speed_margin', value=0.1),
-                                     Parameter('command_timeout_s', value=2.0)])
-    assert all(r.successful for r in results)
-    config = h.node.controller.config
-    assert (config.voltage_limit, config.speed_margin, config.command_timeout) == (1.0, 0.1, 2.0)
-    (result,) = h.node.set_parameters([Parameter('M', value=0.2)])  # heavier platform
-    assert result.successful
-    assert h.node.controller.params.platform.M == 0.2
-    assert h.node.controller.omega_tip > omega_tip(PARAMS.platform)
-    assert h.wait_output([1.0, 0.0, -1.0], every=lambda: h.command([3.0, 0.0, -3.0]))
+def test_parameter_changes_move_the_limits(make):
+    h = make(command_timeout_s=0.0)
+    fast = omega(-0.9 * TIP, 0.0, 0.9 * TIP)
+    high = volts([-1.3, 0.0, 1.3])
+    h.send(fast)
+    h.send(high)
+    h.wait_forwarded(2)
+    (result,) = h.node.set_parameters([Parameter('board.voltage_limit', value=1.25)])
+    assert result.successful, result.reason
+    h.send(high)
+    assert h.spin_until(lambda: h.node._refused == 1)
+    assert 'voltage limit 1.25 V' in h.node._last_refusal, h.node._last_refusal
+    (result,) = h.node.set_parameters([Parameter('board.speed_margin', value=0.2)])
+    assert result.successful, result.reason
+    h.send(fast)
+    assert h.spin_until(lambda: h.node._refused == 2)
+    assert '20 % below omega_tip' in h.node._last_refusal, h.node._last_refusal
+    sentinel = volts([-1.0, 0.0, 1.0])
+    h.send(sentinel)
+    h.wait_forwarded(3)
+    h.spin_for(0.05)
+    assert h.forwarded_fields()[2:] == [command_fields(sentinel)]
+    # a platform parameter moves omega_tip (Eq. 29-31): a heavier base tips later
+    (result,) = h.node.set_parameters([Parameter('M', value=0.2)])
+    assert result.successful, result.reason
+    heavier = params_from_mapping({**PARAMS.as_dict(), 'M': 0.2})
+    assert h.node._limits.omega_tip == pytest.approx(omega_tip(heavier.platform), rel=1e-12)
+    assert h.node._limits.omega_tip > TIP
 
 
-@pytest.mark.parametrize('override, error', [
-    (('voltage_limit', 9.0), ParameterException),
-    (('command_timeout_s', 0.003), ValueError),
-    (('a', 0.4), ParameterException),
+@pytest.mark.parametrize('overrides, words', [
+    ({'board.voltage_limit': 0.0}, 'voltage_limit'),
+    ({'a': 0.5}, 'a out of range'),
+    ({'board.status_rate_hz': 2000.0}, 'status_rate_hz'),
 ])
-def test_invalid_start_parameters_raise(ros_domain_id, override, error):
+def test_invalid_parameters_at_start_up_are_refused(ros_domain_id, overrides, words):
     context = rclpy.context.Context()
     rclpy.init(context=context, domain_id=ros_domain_id)
     try:
-        with pytest.raises(error):
-            DriverNode(context=context,
-                       parameter_overrides=[Parameter(override[0], value=override[1])])
+        with pytest.raises((ValueError, ParameterException), match=words):
+            DriverNode(context=context, parameter_overrides=[
+                Parameter(k, value=v) for k, v in overrides.items()])
     finally:
         rclpy.try_shutdown(context=context)
+
+
+# -- motor commands ---------------------------------------------------------------------
+
+VALID_COMMANDS = [
+    command(MotorCommand.OMEGA, [-W, 0.0, W], stamp_s=12.345),
+    omega(-0.995 * TIP_LIMIT, 0.0, 0.995 * TIP_LIMIT),      # just inside the margin
+    omega(0.0, 0.995 * TIP_LIMIT, -0.995 * TIP_LIMIT),
+    omega(-0.995 * HOP_LIMIT, -0.995 * HOP_LIMIT, -0.995 * HOP_LIMIT),
+    omega(0.995 * min(TIP_LIMIT, HOP_LIMIT), 0.0, 0.0),
+    volts([1.2, 0.0, -1.2], sin_term=[VG, 0.0, VG]),        # gravity compensation terms
+    volts([0.0, 1.0, -1.0], cos_term=[0.0, 0.2, -0.2]),
+    volts([0.0, 0.0, 0.0]),                                 # a stop
+    omega(0.0, 0.0, 0.0),
+]
+
+
+def test_valid_commands_are_forwarded_unchanged(make):
+    h = make()
+    for k, msg in enumerate(VALID_COMMANDS):
+        h.send(msg)
+        h.wait_forwarded(k + 1)
+        assert h.forwarded_fields()[k] == command_fields(msg), f'command {k} changed'
+    h.spin_for(0.1)
+    assert len(h.forwarded) == len(VALID_COMMANDS)
+    assert h.node._refused == 0
+    first = h.forwarded_command(0)
+    assert first.header.frame_id == 'host' and first.header.stamp.sec == 12
+
+
+def truncated():
+    return serialize_message(omega(-W, 0.0, W))[:-12]
+
+
+def extra_bytes():
+    return serialize_message(omega(-W, 0.0, W)) + bytes(8)
+
+
+def with_nan(field, i, mode=MotorCommand.VOLTAGE):
+    msg = command(mode, [0.0, 0.0, 0.0])
+    getattr(msg, field)[i] = math.nan
+    return msg
+
+
+BAD_COMMANDS = {
+    'nan value': (with_nan('value', 0), ("'value[0]'", 'finite')),
+    'inf speed': (omega(0.0, 0.0, math.inf), ("'value[2]'", 'finite')),
+    'nan sin_term': (with_nan('sin_term', 1), ("'sin_term[1]'", 'finite')),
+    'value with 2 entries': (omega(-W_ROT, W_ROT, SHORT_ARRAY_GARBAGE),
+                             ("'value[2]'", 'subnormal')),
+    'sin_term with 2 entries': (
+        volts([1.0, 0.0, -1.0], sin_term=[0.1, 0.1, SHORT_ARRAY_GARBAGE]),
+        ("'sin_term[2]'", 'subnormal')),
+    'truncated bytes': (truncated(), ('do not decode',)),
+    'a float64 too many': (extra_bytes(), ('bytes after the last field',)),
+    'mode 7': (command(7, [0.0, 0.0, 0.0]), ("'mode'",)),
+    'sin_term in OMEGA mode': (command(MotorCommand.OMEGA, [-W, 0.0, W], sin_term=[VG, 0, VG]),
+                               ("'sin_term'", 'OMEGA mode')),
+    'cos_term in OMEGA mode': (command(MotorCommand.OMEGA, [-W, 0.0, W], cos_term=[0, 0, 0.1]),
+                               ("'cos_term'", 'OMEGA mode')),
+    'voltage above the limit': (volts([1.6, 0.0, -1.6]), ('peak voltage', '1.5 V')),
+    'peak with angle terms': (volts([1.3, 0.0, 0.0], sin_term=[0.2, 0.0, 0.0],
+                                    cos_term=[0.2, 0.0, 0.0]), ('peak voltage', '1.5 V')),
+    'voltage beyond the tipping speed': (volts([-1.48, 0.0, 1.48]),
+                                         ('steady-state voltage', 'translation speed limit')),
+    'translation beyond the margin': (omega(-1.005 * TIP_LIMIT, 0.0, 1.005 * TIP_LIMIT),
+                                      ('translation speed limit', 'omega_tip')),
+    'rotation beyond the margin': (omega(1.005 * HOP_LIMIT, 1.005 * HOP_LIMIT,
+                                         1.005 * HOP_LIMIT),
+                                   ('rotation speed limit', 'omega_hop')),
+    'one motor beyond the margin': (omega(0.0, 0.0, -1.005 * min(TIP_LIMIT, HOP_LIMIT)),
+                                    ('other speed limit',)),
+}
+
+
+@pytest.mark.parametrize('case', sorted(BAD_COMMANDS))
+def test_bad_command_is_refused_with_a_warning_and_not_forwarded(make, capfd, case):
+    message, words = BAD_COMMANDS[case]
+    h = make(command_timeout_s=0.0)
+    h.send(message)
+    sentinel = omega(-W_ROT, 0.0, W_ROT)
+    h.send(sentinel)
+    h.wait_forwarded(1)
+    h.spin_for(0.05)
+    assert h.forwarded_fields() == [command_fields(sentinel)], \
+        'a refused command was forwarded'
+    assert h.node._refused == 1
+    status = h.wait_diagnostics(lambda s: 'last refused motor_command' in s.message)
+    assert status.level == DiagnosticStatus.WARN
+    for word in words:
+        assert word in status.message, status.message
+    refused = {kv.key: kv.value for kv in status.values}['refused']
+    assert refused == '1'
+    warning = [line for line in capfd.readouterr().err.splitlines()
+               if '[WARN]' in line and 'refused motor_command' in line]
+    assert warning and all(word in warning[0] for word in words), warning
+
+
+# -- programs ---------------------------------------------------------------------------
+
+def test_a_valid_program_is_accepted_and_forwarded_unchanged(make):
+    h = make()
+    msg = program(5, block((-W, 0.0, W), 40, 1.25, 11),
+                  block((W_ROT, W_ROT, W_ROT), 20, 0.0, 12),
+                  block((0.0, -0.995 * TIP_LIMIT, 0.995 * TIP_LIMIT), 0, 6.28, 13))
+    msg.header.stamp = Time(sec=7, nanosec=5)
+    response = h.load(msg)
+    assert response.accepted, response.message
+    assert '3 blocks' in response.message and '60 revolutions' in response.message
+    assert h.spin_until(lambda: h.programs)
+    assert h.program_fields() == [program_fields(msg)]
+    appended = program(5, block((-W, 0.0, W), 3), append=True)
+    assert h.load(appended).accepted
+    assert h.spin_until(lambda: len(h.programs) == 2)
+    assert h.program_fields()[1] == program_fields(appended)
+    assert h.node._refused == 0
+
+
+def test_an_empty_program_is_forwarded_as_a_stop(make):
+    h = make()
+    msg = program(8)
+    response = h.load(msg)
+    assert response.accepted and 'stop' in response.message, response.message
+    assert h.spin_until(lambda: h.programs)
+    assert h.program_fields() == [program_fields(msg)]
+    assert deserialize_message(h.programs[0], StepProgram).blocks == []
+
+
+def _too_many_blocks():
+    return program(3, *[block((-W, 0.0, W), 1)] * 1025)
+
+
+BAD_PROGRAMS = {
+    'translation beyond the margin': (
+        program(2, block((-W, 0.0, W), 5), block((1.005 * TIP_LIMIT, 0.0, -TIP_LIMIT), 5)),
+        ('blocks[1]', 'translation speed limit', 'omega_tip')),
+    'rotation beyond the margin': (program(2, block((-1.005 * HOP_LIMIT,) * 3, 5, 0.0, 4)),
+                                   ('blocks[0]', 'rotation speed limit', 'omega_hop')),
+    'stop_phase above 2 pi': (program(2, block((-W, 0.0, W), 5, 7.0)),
+                              ('stop_phase', 'out of range')),
+    'stop_phase 2 pi': (program(2, block((-W, 0.0, W), 5, TWO_PI)),
+                        ('stop_phase', 'out of range')),
+    'stop_phase negative': (program(2, block((-W, 0.0, W), 5, -0.1)),
+                            ('stop_phase', 'out of range')),
+    'stop_phase nan': (program(2, block((-W, 0.0, W), 5, math.nan)), ('stop_phase', 'finite')),
+    'nan speed': (program(2, block((-W, math.nan, W), 5)), ('blocks[0]', 'omega[1]', 'finite')),
+    'no motor running': (program(2, block((0.0, 0.0, 0.0), 5)), ('every motor speed is 0',)),
+    'omega with 2 entries': (program(2, block((-W, W, SHORT_ARRAY_GARBAGE), 5)),
+                             ('blocks[0].omega', 'subnormal')),
+    'open-ended block before another': (
+        program(2, block((-W, 0.0, W), 0), block((-W, 0.0, W), 5)),
+        ('blocks[0]', 'not the last block')),
+    'too many blocks': (_too_many_blocks(), ('1025 blocks', '1024')),
+}
+
+
+@pytest.mark.parametrize('case', sorted(BAD_PROGRAMS))
+def test_bad_program_is_refused_with_the_reason_and_not_forwarded(make, capfd, case):
+    msg, words = BAD_PROGRAMS[case]
+    h = make()
+    response = h.load(msg)
+    assert not response.accepted
+    for word in words:
+        assert word in response.message, response.message
+    sentinel = program(9, block((-W, 0.0, W), 5))
+    assert h.load(sentinel).accepted
+    assert h.spin_until(lambda: h.programs)
+    h.spin_for(0.05)
+    assert h.program_fields() == [program_fields(sentinel)], \
+        'a refused program was forwarded'
+    status = h.wait_diagnostics(lambda s: 'last refused load_program' in s.message)
+    assert status.level == DiagnosticStatus.WARN and words[0] in status.message
+    warning = [line for line in capfd.readouterr().err.splitlines()
+               if '[WARN]' in line and 'refused load_program' in line]
+    assert warning and words[0] in warning[0], warning
+
+
+# -- watchdog -----------------------------------------------------------------------------
+
+def test_watchdog_stops_the_board_after_silence(make):
+    h = make(command_timeout_s=0.3)
+    sent = time.monotonic()
+    h.send(omega(-W, 0.0, W))
+    h.wait_forwarded(1)
+    h.wait_forwarded(2)
+    elapsed = time.monotonic() - sent
+    stop = h.forwarded_command(1)
+    assert stop.mode == MotorCommand.VOLTAGE
+    assert stop.value.tolist() == [0.0, 0.0, 0.0]
+    assert stop.sin_term.tolist() == [0.0, 0.0, 0.0] and stop.cos_term.tolist() == [0.0] * 3
+    assert elapsed >= 0.3, f'stopped after {elapsed:.3f} s, before command_timeout_s'
+    h.spin_for(0.5)
+    assert len(h.forwarded) == 2, 'more than one stop'
+    assert h.node._watchdog.is_canceled()
+
+
+def test_watchdog_is_fed_by_commands_and_disarmed_by_a_stop(make):
+    h = make(command_timeout_s=1.0)
+    running = omega(-W, 0.0, W)
+    end = time.monotonic() + 1.5                    # longer than the timeout
+    sent = 0
+    while time.monotonic() < end:
+        h.send(running)
+        sent += 1
+        h.spin_for(0.05)
+    h.wait_forwarded(sent)
+    h.spin_for(0.05)
+    assert h.forwarded_fields() == [command_fields(running)] * sent, 'stopped while fed'
+    # a zero command is a stop: nothing to watch after it
+    h.send(omega(0.0, 0.0, 0.0))
+    h.wait_forwarded(sent + 1)
+    h.spin_for(1.3)
+    assert len(h.forwarded) == sent + 1
+    assert h.node._watchdog.is_canceled()
+
+
+def test_watchdog_off_with_timeout_zero(make):
+    h = make(command_timeout_s=0.0)
+    h.send(omega(-W, 0.0, W))
+    h.wait_forwarded(1)
+    h.spin_for(0.6)
+    assert len(h.forwarded) == 1
+
+
+# -- board status -------------------------------------------------------------------------
+
+def board_status(state, fault=BoardStatus.FAULT_NONE, event=BoardStatus.EVENT_PERIODIC,
+                 message=''):
+    msg = BoardStatus(state=state, fault=fault, event=event, message=message, program_id=4,
+                      block_index=0, block_id=1, blocks_done=0, blocks_total=2)
+    msg.header.stamp = Time(sec=3, nanosec=250000000)
+    return msg
+
+
+def test_diagnostics_reflect_the_board_status(make):
+    h = make()
+    first = h.wait_diagnostics(lambda s: s.name == 'driver: motor board')
+    assert first.level == DiagnosticStatus.WARN and 'no board/status' in first.message
+    n = len(h.diagnostics)
+    h.status_pub.publish(board_status(BoardStatus.STATE_RUN))
+    h.status_pub.publish(board_status(
+        BoardStatus.STATE_FAULT, BoardStatus.FAULT_PHASE_LOCK, BoardStatus.EVENT_FAULT,
+        'phase lock: group DEF not in step after 2.00 s'))
+    fault = h.wait_diagnostics(lambda s: s.level == DiagnosticStatus.ERROR, n)
+    assert 'fault phase_lock' in fault.message and 'not in step' in fault.message
+    values = {kv.key: kv.value for kv in fault.values}
+    assert values['state'] == 'fault' and values['fault'] == 'phase_lock'
+    assert values['program_id'] == '4' and values['blocks_done'] == '0/2'
+    assert values['board_time_s'] == '3.250000'
+    # the fault shows until the board reports otherwise
+    n = len(h.diagnostics)
+    h.status_pub.publish(board_status(BoardStatus.STATE_IDLE))
+    ok = h.wait_diagnostics(lambda s: s.level == DiagnosticStatus.OK, n)
+    assert ok.message == 'board idle'
+
+
+def test_diagnostics_report_refusals_at_once(make):
+    h = make()
+    h.status_pub.publish(board_status(BoardStatus.STATE_IDLE))
+    assert h.spin_until(lambda: h.node._status is not None)
+    n = len(h.diagnostics)
+    h.send(omega(-math.inf, 0.0, 0.0))
+    status = h.wait_diagnostics(lambda s: 'last refused' in s.message, n)
+    assert status.level == DiagnosticStatus.WARN
+    assert status.message.startswith('board idle; last refused motor_command')
+    assert "'value[0]'" in status.message
+    # a refusal while the board is in FAULT keeps the ERROR and still names the refusal
+    h.status_pub.publish(board_status(
+        BoardStatus.STATE_FAULT, BoardStatus.FAULT_STALL, BoardStatus.EVENT_FAULT,
+        'stall: motor D driven for 2.00 s but not turning'))
+    h.wait_diagnostics(lambda s: s.level == DiagnosticStatus.ERROR, n)
+    n = len(h.diagnostics)
+    h.send(volts([2.0, 0.0, 0.0]))
+    status = h.wait_diagnostics(lambda s: 'last refused' in s.message, n)
+    assert status.level == DiagnosticStatus.ERROR
+    assert 'fault stall' in status.message and 'peak voltage' in status.message
+
+
+def test_a_malformed_board_status_does_not_stop_the_driver(make):
+    # Kilted does not check fields: codes out of range reach the callback as they are.
+    h = make()
+    h.status_pub.publish(BoardStatus(state=BoardStatus.STATE_FAULT, fault=99, event=200,
+                                     message='from a newer board'))
+    assert h.spin_until(lambda: h.node._status is not None)
+    status = h.wait_diagnostics(lambda s: s.level == DiagnosticStatus.ERROR)
+    assert 'fault ?' in status.message
+    h.status_pub.publish(BoardStatus(state=77, event=BoardStatus.EVENT_PERIODIC))
+    assert h.spin_until(lambda: h.node._status.state == 77)
+    n = len(h.diagnostics)
+    h.send(omega(-W, 0.0, W))                     # still forwarding
+    h.wait_forwarded(1)
+    status = h.wait_diagnostics(lambda s: s.name == 'driver: motor board', n)
+    assert {kv.key: kv.value for kv in status.values}['state'] == '?'

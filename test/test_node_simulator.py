@@ -2,47 +2,97 @@
 In-process tests of the simulator node (vibrobot_ros.nodes.simulator).
 
 Each test gets its own rclpy context on this module's ROS_DOMAIN_ID, the node
-(real_time_factor 0: as fast as possible) and a helper node in the same
-context, spun by one SingleThreadedExecutor.  Discovery is waited on by
-subscription counts and wait_for_service, never by fixed sleeps.
+(``real_time_factor`` 0: as fast as the CPU allows, unless a test says
+otherwise) and a helper node in the same context that publishes
+``board/motor_command`` and ``board/program`` as the driver does and records
+``board/status``, ``odom`` and ``joint_states``; one SingleThreadedExecutor
+spins both with ``spin_once``.  Discovery is waited on by publisher and
+subscription counts and ``wait_for_service``, never by fixed sleeps.  Motion
+is judged by simulation time (the message stamps) and poses, never by the
+wall clock: the simulation runs in its own thread at whatever speed the
+machine gives it.
 """
 
 import math
+import re
 import time
 
 import numpy as np
 import pytest
 import rclpy
+from rclpy.exceptions import ParameterException
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
+from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rclpy.serialization import serialize_message
 
-from nav_msgs.msg import Odometry  # noqa: I100 -- ROS message packages after rclpy
+from diagnostic_msgs.msg import DiagnosticArray  # noqa: I100 -- ROS messages after rclpy
+from nav_msgs.msg import Odometry
+from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_srvs.srv import SetBool
 from tf2_msgs.msg import TFMessage
-from vibrobot_interfaces.msg import LegForces, MotorCommand
+from vibrobot_interfaces.msg import BoardStatus, LegForces, MotorBlock, MotorCommand
+from vibrobot_interfaces.msg import StepProgram
 from vibrobot_interfaces.srv import Reset
 
-from vibrobot_ros.analysis import omega_tip, x_total
+from vibrobot_ros.analysis import omega_hop, omega_tip, x_total
+from vibrobot_ros.board import Block, BoardConfig, BoardSimulation, Program
 from vibrobot_ros.nodes.common import DEFAULT_QOS, RANGE_HIGH_FINITE
 from vibrobot_ros.nodes.simulator import SimulatorNode
 from vibrobot_ros.params import load_params, PARAMETER_SCHEMA
 from vibrobot_ros.physics.motor import gravity_compensation_voltage, steady_state_speed
 
 RPM = 2.0 * math.pi / 60.0
-W = 10218.0 * RPM           # the paper's locomotion example (Sec. 7.2)
+TWO_PI = 2.0 * math.pi
 PARAMS = load_params()
-TIMEOUT = 10.0              # s, wall: discovery and waits
+W = 10218.0 * RPM            # the paper's locomotion example (Sec. 7.2), a D/F translation
+W_ROT = 9300.0 * RPM         # a rotation below the omega_hop margin
+VG = gravity_compensation_voltage(PARAMS)   # (R / k_T) m g r: cancels Eq. 11's gravity term
+TIMEOUT = 30.0               # s, wall: discovery and waits on a busy 2-core machine
+# What a float64[3] set to 2 values usually carries in its third entry: Kilted's
+# serializer (no field checks unless ROS_PYTHON_CHECK_FIELDS=1) reads 8 bytes past the
+# 2-element numpy buffer.  Those bytes are whatever the heap holds, so the tests send
+# this value instead of a short array, to be the same on every run.
+SHORT_ARRAY_GARBAGE = 1.6e-322
+# The helper keeps every message even when it spins late (a loaded machine).
+RECORD_QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+
+EVENT_NAMES = {
+    BoardStatus.EVENT_PERIODIC: 'PERIODIC', BoardStatus.EVENT_ACCEPTED: 'ACCEPTED',
+    BoardStatus.EVENT_REJECTED: 'REJECTED', BoardStatus.EVENT_BLOCK_STARTED: 'BLOCK_STARTED',
+    BoardStatus.EVENT_BLOCK_DONE: 'BLOCK_DONE', BoardStatus.EVENT_PROGRAM_DONE: 'PROGRAM_DONE',
+    BoardStatus.EVENT_FAULT: 'FAULT', BoardStatus.EVENT_STATE: 'STATE',
+    BoardStatus.EVENT_STOPPED: 'STOPPED',
+}
+
+
+def stamp(msg):
+    return msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
+
+
+def yaw(q):
+    return math.atan2(2.0 * (q.w * q.z + q.x * q.y), 1.0 - 2.0 * (q.y * q.y + q.z * q.z))
+
+
+def block_msg(omega, revolutions, stop_phase=0.0, block_id=0):
+    msg = MotorBlock(block_id=block_id, revolutions=revolutions, stop_phase=stop_phase)
+    msg.omega = [float(w) for w in omega]   # Kilted: no field checks, whatever the test gives
+    return msg
+
+
+def program_msg(program_id, *blocks, append=False):
+    return StepProgram(program_id=program_id, append=append, blocks=list(blocks))
 
 
 class Harness:
     """The simulator node, a helper node and an executor in a private context."""
 
-    def __init__(self, **overrides):
+    def __init__(self, domain_id, **overrides):
+        self.closed = False
         self.context = rclpy.context.Context()
-        rclpy.init(context=self.context)
-        settings = {'real_time_factor': 0.0, 'command_timeout_s': 0.0}
+        rclpy.init(context=self.context, domain_id=domain_id)
+        settings = {'real_time_factor': 0.0}
         settings.update(overrides)
         self.node = SimulatorNode(
             context=self.context,
@@ -51,11 +101,28 @@ class Harness:
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
         self.executor.add_node(self.helper)
-        self.received = {}
+        self.statuses, self.odom, self.joints = [], [], []
+        self.status_sub = self.helper.create_subscription(
+            BoardStatus, 'board/status', self.statuses.append, RECORD_QOS)
+        self.odom_sub = self.helper.create_subscription(
+            Odometry, 'odom', self.odom.append, RECORD_QOS)
+        self.joint_sub = self.helper.create_subscription(
+            JointState, 'joint_states', self.joints.append, RECORD_QOS)
         self.command_pub = self.helper.create_publisher(
-            MotorCommand, '/motors/voltage_command', DEFAULT_QOS)
+            MotorCommand, 'board/motor_command', DEFAULT_QOS)
+        self.program_pub = self.helper.create_publisher(
+            StepProgram, 'board/program', DEFAULT_QOS)
+        if not self.spin_until(lambda: (
+                self.command_pub.get_subscription_count() > 0
+                and self.program_pub.get_subscription_count() > 0
+                and self.odom and self.joints and self.statuses)):
+            self.close()
+            raise AssertionError('no discovery of the simulator node')
 
     def close(self):
+        if self.closed:
+            return
+        self.closed = True
         self.executor.shutdown()
         self.node.destroy_node()
         self.helper.destroy_node()
@@ -69,30 +136,43 @@ class Harness:
             self.executor.spin_once(timeout_sec=0.01)
         return predicate()
 
-    def subscribe(self, topic, msg_type, keep=20000):
-        store = self.received.setdefault(topic, [])
+    def sim_time(self):
+        return stamp(self.odom[-1])
 
-        def callback(msg):
-            store.append(msg)
-            if len(store) > keep:
-                del store[:len(store) - keep]
-        self.helper.create_subscription(msg_type, topic, callback, DEFAULT_QOS)
-        publisher_count = self.helper.count_publishers
-        assert self.spin_until(lambda: publisher_count(topic) > 0 and store), \
-            f'no {topic} messages'
-        return store
+    def wait_sim_time(self, t, timeout=TIMEOUT):
+        assert self.spin_until(lambda: self.sim_time() >= t, timeout), \
+            f'simulation time did not reach {t} s (at {self.sim_time()} s)'
 
-    def wait_for_command_subscriber(self):
-        assert self.spin_until(lambda: self.command_pub.get_subscription_count() > 0)
+    def newest(self, store, t, timeout=TIMEOUT):
+        """
+        Return the newest message of ``store`` once one is stamped ``t`` or later.
 
-    def command(self, values, mode=MotorCommand.OMEGA):
+        Each topic is received on its own: the newest joint_states may be older than the
+        newest odom on a loaded machine, so a test waits on the topic it reads.
+        """
+        assert self.spin_until(lambda: store and stamp(store[-1]) >= t, timeout), \
+            f'no message stamped {t} s or later'
+        return store[-1]
+
+    def events(self, since=0):
+        """Return the board's event reports (not the periodic ones) from index ``since`` on."""
+        return [s for s in self.statuses[since:] if s.event != BoardStatus.EVENT_PERIODIC]
+
+    def wait_event(self, event, since=0, timeout=TIMEOUT):
+        """Return the first report of ``event`` from index ``since`` on."""
+        def found():
+            return any(s.event == event for s in self.statuses[since:])
+        assert self.spin_until(found, timeout), (
+            f'no {EVENT_NAMES[event]} on board/status; events: '
+            f'{[(EVENT_NAMES[s.event], s.message) for s in self.events(since)][-6:]}')
+        return next(s for s in self.statuses[since:] if s.event == event)
+
+    def command(self, values, mode=MotorCommand.OMEGA, sin_term=None):
         msg = MotorCommand(mode=mode)
         msg.value = [float(v) for v in values]
+        if sin_term is not None:
+            msg.sin_term = [float(v) for v in sin_term]
         self.command_pub.publish(msg)
-
-    def wait_sim_time(self, store, t, timeout=TIMEOUT):
-        assert self.spin_until(lambda: store and stamp(store[-1]) >= t, timeout), \
-            f'simulation time did not reach {t} s'
 
     def call(self, srv_type, name, request):
         client = self.helper.create_client(srv_type, name)
@@ -101,9 +181,11 @@ class Harness:
         assert self.spin_until(future.done), f'{name} did not answer'
         return future.result()
 
-
-def stamp(msg):
-    return msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
+    def at_rest(self):
+        """Return True once the motors and the platform stand still (newest odom, joints)."""
+        twist = self.odom[-1].twist.twist
+        return (not any(self.joints[-1].velocity)
+                and (twist.linear.x, twist.linear.y, twist.angular.z) == (0.0, 0.0, 0.0))
 
 
 @pytest.fixture
@@ -111,7 +193,7 @@ def make(ros_domain_id):
     made = []
 
     def factory(**overrides):
-        harness = Harness(**overrides)
+        harness = Harness(ros_domain_id, **overrides)
         made.append(harness)
         return harness
     yield factory
@@ -119,332 +201,471 @@ def make(ros_domain_id):
         harness.close()
 
 
-def test_parameters_declared_with_descriptors(make):
+def offline_pose(program, config=None):
+    """Pose at rest after ``program`` on the ROS-free board simulation (the node's core)."""
+    bs = BoardSimulation(PARAMS, config or BoardConfig())
+    bs.run_program(program)
+    t_end = bs.t + 1.0
+    while bs.t < t_end and not (bs.sim.state == 'stuck' and not np.any(bs.sim.twist)
+                                and not np.any(bs.sim.motor_speeds)):
+        bs.step()
+    return bs.sim.pose.copy()
+
+
+# -- parameters -----------------------------------------------------------------------
+
+def test_parameters_are_declared_with_descriptors(make):
     h = make()
     node = h.node
     for key, spec in PARAMETER_SCHEMA.items():
         desc = node.describe_parameter(key)
-        assert not desc.read_only
-        assert spec.unit in desc.description
+        assert not desc.read_only and spec.unit in desc.description, key
         (rng,) = desc.floating_point_range
         assert rng.from_value == spec.low
         assert rng.to_value == (spec.high if math.isfinite(spec.high) else RANGE_HIGH_FINITE)
         assert node.get_parameter(key).value == pytest.approx(PARAMS.as_dict()[key])
-    expected = {'publish_rate_hz': 1000.0, 'real_time_factor': 0.0, 'command_timeout_s': 0.0,
-                'tf_rate_hz': None, 'leg_forces_rate_hz': None}
-    for name, value in expected.items():
-        desc = node.describe_parameter(name)
-        assert desc.floating_point_range, name
-        assert desc.description
-        if value is not None:
-            assert node.get_parameter(name).value == value
-    assert node.get_parameter('motor_input').value == 'voltage'
+    for name, value in BoardConfig().as_dict().items():   # config/platform.yaml: defaults
+        assert node.get_parameter(f'board.{name}').value == value, name
+        assert node.describe_parameter(f'board.{name}').floating_point_range, name
+    assert node.get_parameter('publish_rate_hz').value == 50.0
+    assert node.get_parameter('real_time_factor').value == 0.0
+    assert node.get_parameter('motor_model').value == 'dc'
+    assert node.get_parameter('failed_motors').value == ''
     assert node.get_parameter('publish_clock').value is False
     assert node.get_parameter('steps_per_cycle').value == 24
     assert list(node.get_parameter('initial_pose').value) == [0.0, 0.0, 0.0]
-    for name in ('initial_pose', 'publish_clock', 'steps_per_cycle'):
-        assert node.describe_parameter(name).read_only
-    assert 'omega' in node.describe_parameter('motor_input').additional_constraints
+    for name in ('motor_model', 'initial_pose', 'publish_clock', 'steps_per_cycle'):
+        assert node.describe_parameter(name).read_only, name
+    for name in ('publish_rate_hz', 'tf_rate_hz', 'leg_forces_rate_hz', 'real_time_factor'):
+        assert node.describe_parameter(name).floating_point_range, name
 
 
-@pytest.mark.parametrize('name, value', [
-    ('mu', -1.0), ('a', 0.5), ('mu', math.nan), ('g', math.inf), ('M', 0.0),
-    ('motor_input', 'bogus'), ('publish_rate_hz', 0.0), ('real_time_factor', math.nan),
-    ('mu', 'high'),
+@pytest.mark.parametrize('name, value, words', [
+    ('failed_motors', 'X', "'failed_motors'"),
+    ('failed_motors', 'DX', "'DEF'"),
+    ('mu', math.nan, 'mu out of range'),
+    ('mu', -1.0, 'mu out of range'),
+    ('a', 0.5, 'a out of range'),
+    ('M', 0.0, "'M'"),                        # open bound: the core's check, not the range
+    ('board.rate_hz', 500.0, 'read at start-up'),
+    ('board.command_timeout', 0.0, 'read at start-up'),
+    ('board.voltage_limit', 0.0, 'voltage_limit'),
+    ('publish_rate_hz', 0.0, 'publish_rate_hz out of range'),
+    ('real_time_factor', math.nan, 'real_time_factor out of range'),
+    ('motor_model', 'ideal', 'read-only'),
+    ('mu', 'high', 'type'),               # rclpy's own check: the declared type
 ])
-def test_invalid_set_refused_with_reason(make, name, value):
+def test_invalid_parameter_set_is_refused_with_a_reason(make, name, value, words):
     h = make()
-    odom = h.subscribe('/odom', Odometry)
     before = h.node.get_parameter(name).value
     (result,) = h.node.set_parameters([Parameter(name, value=value)])
     assert not result.successful
-    assert result.reason
+    assert words in result.reason, result.reason
     assert h.node.get_parameter(name).value == before
-    assert h.node._sim.params == PARAMS
-    # still running
-    t = stamp(odom[-1])
-    h.wait_sim_time(odom, t + 0.01)
+    with h.node._lock:
+        assert h.node.core.bs.params == PARAMS
+        assert h.node.core.bs.failed_motors == []
+    h.wait_sim_time(h.sim_time() + 0.1)      # still running
 
 
-def test_open_bound_refused_by_the_core_check(make):
+def test_valid_parameter_set_applies_without_a_reset(make):
     h = make()
-    (result,) = h.node.set_parameters([Parameter('M', value=0.0)])
-    assert not result.successful and "'M'" in result.reason
-
-
-def test_omega_locomotion_joint_states_leg_forces_and_live_parameters(make):
-    h = make(motor_input='omega')
-    odom = h.subscribe('/odom', Odometry)
-    joints = h.subscribe('/joint_states', JointState)
-    legs = h.subscribe('/leg_forces', LegForces)
-    tf = h.subscribe('/tf', TFMessage)
-    h.wait_for_command_subscriber()
-    h.command((-W, 0.0, W))
-    assert h.spin_until(lambda: joints and joints[-1].velocity[2] == W)
-    t0 = stamp(joints[-1])
-    h.wait_sim_time(odom, t0 + 1.1)
-
-    # /odom: along +x at x_total per revolution (least-squares slope after 0.1 s)
-    samples = np.array([(stamp(m), m.pose.pose.position.x, m.pose.pose.position.y)
-                        for m in odom if t0 + 0.1 <= stamp(m) <= t0 + 1.1])
-    assert len(samples) > 50
-    slope = np.polyfit(samples[:, 0], samples[:, 1], 1)[0]
-    expected = x_total(PARAMS.platform, W) * W / (2.0 * math.pi)
-    assert slope == pytest.approx(expected, rel=0.05)
-    assert np.max(np.abs(samples[:, 2])) < 1e-3 * np.ptp(samples[:, 1])
-    last = odom[-1]
-    assert last.header.frame_id == 'odom' and last.child_frame_id == 'base_link'
-    assert last.twist.twist.linear.x != 0.0
-    assert tf[-1].transforms[0].child_frame_id == 'base_link'
-
-    # /joint_states: names, speeds, angles advance at omega
-    js = [m for m in joints if stamp(m) >= t0 + 0.1]
-    assert js[-1].name == ['motor_d', 'motor_e', 'motor_f']
-    np.testing.assert_allclose(js[-1].velocity, [-W, 0.0, W], rtol=1e-12)
-    dt = stamp(js[-1]) - stamp(js[0])
-    dtheta = np.subtract(js[-1].position, js[0].position)
-    np.testing.assert_allclose(dtheta, [-W * dt, 0.0, W * dt], rtol=1e-6, atol=1e-9)
-    assert all(len(m.effort) == 3 and all(math.isfinite(e) for e in m.effort) for m in js)
-
-    # /leg_forces: normal forces carry the weight and the vertical motor loads
-    p = PARAMS.platform
-    angles = {stamp(m): m for m in joints}
-    checked = 0
-    for msg in legs:
-        j = angles.get(stamp(msg))
-        if j is None or stamp(msg) < t0 + 0.1:
-            continue
-        vertical = sum(p.m * p.r * w ** 2 * math.cos(th) for w, th in zip(j.velocity, j.position))
-        assert sum(msg.normal) == pytest.approx(p.weight + vertical, rel=1e-9)
-        checked += 1
-    assert checked > 5
-    assert legs[-1].mode == 'locomotion'
-    assert legs[-1].state in (LegForces.STATE_SLIDING, LegForces.STATE_STUCK,
-                              LegForces.STATE_PIVOT_A, LegForces.STATE_PIVOT_B,
-                              LegForces.STATE_PIVOT_C)
-    assert len(legs[-1].friction) == 3 and legs[-1].header.frame_id == 'base_link'
-
-    # a valid set of a physical parameter applies without resetting the state
-    x_before = odom[-1].pose.pose.position.x
     (result,) = h.node.set_parameters([Parameter('mu', value=0.45)])
     assert result.successful, result.reason
-    assert h.node._sim.params.platform.mu == 0.45
-    t1 = stamp(odom[-1])
-    h.wait_sim_time(odom, t1 + 0.05)
-    assert odom[-1].pose.pose.position.x > x_before > 0.0
+    (result,) = h.node.set_parameters([Parameter('failed_motors', value='e')])
+    assert result.successful, result.reason
+    with h.node._lock:
+        assert h.node.core.bs.params.platform.mu == 0.45
+        assert h.node.core.bs.failed_motors == ['E']
+    t = h.sim_time()
+    h.wait_sim_time(t + 0.1)
+    assert stamp(h.odom[-1]) > t                     # time went on, no restart
 
 
-def test_voltage_input_spins_motors_up_to_nominal_speed(make):
-    h = make()  # motor_input voltage (the driver's form)
-    joints = h.subscribe('/joint_states', JointState)
-    h.wait_for_command_subscriber()
-    h.command((-1.4, 0.0, 1.4), mode=MotorCommand.VOLTAGE)
-    assert h.spin_until(lambda: joints[-1].velocity[2] > 1.0)
-    h.wait_sim_time(joints, stamp(joints[-1]) + 0.4)  # 10 mechanical time constants
-    speed = np.mean([m.velocity[2] for m in joints[-20:]])
-    assert speed == pytest.approx(10000.0 * RPM, rel=0.05)  # Table 1: 10,000 rpm at 1.4 V
-    assert joints[-1].velocity[0] < 0 and joints[-1].velocity[1] == 0.0
+@pytest.mark.parametrize('overrides, words', [
+    ({'failed_motors': 'X'}, 'failed_motors'),
+    ({'initial_pose': [0.0, 1.0]}, 'initial_pose'),
+    ({'initial_pose': [math.nan, 0.0, 0.0]}, 'initial_pose'),
+    ({'motor_model': 'bogus'}, 'motor_model'),
+    ({'mu': math.nan}, 'mu out of range'),
+    ({'board.status_rate_hz': 2000.0}, 'status_rate_hz'),
+])
+def test_invalid_parameters_at_start_up_are_refused(ros_domain_id, overrides, words):
+    context = rclpy.context.Context()
+    rclpy.init(context=context, domain_id=ros_domain_id)
+    try:
+        with pytest.raises((ValueError, ParameterException), match=words):
+            SimulatorNode(context=context, parameter_overrides=[
+                Parameter(k, value=v) for k, v in overrides.items()])
+    finally:
+        rclpy.try_shutdown(context=context)
 
 
-def test_voltage_angle_terms_apply_as_the_board_applies_them(make):
-    # The driver's gravity compensation, sin_term = (R/k_T) m g r: Eq. 11's gravity
-    # torque cancels and the speed within a revolution is flat.  Bad terms are refused.
+# -- programs ---------------------------------------------------------------------------
+
+def test_a_program_runs_to_program_done_and_moves_the_platform_along_x(make):
     h = make()
-    joints = h.subscribe('/joint_states', JointState)
-    h.wait_for_command_subscriber()
-    vg = gravity_compensation_voltage(PARAMS)
-    msg = MotorCommand(mode=MotorCommand.VOLTAGE, value=[0.0, 0.0, 1.3],
-                       sin_term=[0.0, 0.0, vg])
-    h.command_pub.publish(msg)
-    assert h.spin_until(lambda: joints and joints[-1].velocity[2] > 1.0)
-    h.wait_sim_time(joints, stamp(joints[-1]) + 0.5)
-    sin_term, cos_term = h.node._sim.angle_terms
-    np.testing.assert_allclose(sin_term, [0.0, 0.0, vg])
-    speeds = np.array([m.velocity[2] for m in joints[-60:]])     # 1 kHz: ~9 revolutions
-    w = steady_state_speed(PARAMS.motor, 1.3)
-    assert np.ptp(speeds) / 2.0 / w < 2e-4
-    # effort: k_T i at the applied voltage 1.3 + vg sin(theta) (Eq. 10)
-    last = joints[-1]
-    volts = 1.3 + vg * math.sin(last.position[2])
-    assert last.effort[2] == pytest.approx(
-        PARAMS.motor.k_T * (volts - PARAMS.motor.k_T * last.velocity[2]) / PARAMS.motor.R,
-        rel=1e-9)
-    rejected = h.node._rejected
-    for field, bad in (('sin_term', [math.nan, 0.0, 0.0]), ('cos_term', [0.0, 30.0, 0.0])):
-        msg = MotorCommand(mode=MotorCommand.VOLTAGE, value=[0.0, 0.0, 1.3])
-        setattr(msg, field, bad)
-        h.node.voltage_command_callback(msg)
-    assert h.node._rejected == rejected + 2
-    np.testing.assert_allclose(h.node._sim.angle_terms[0], [0.0, 0.0, vg])
+    n = len(h.statuses)
+    msg = program_msg(3, block_msg((-W, 0.0, W), 80, 0.0, 7))
+    h.program_pub.publish(msg)
+    done = h.wait_event(BoardStatus.EVENT_PROGRAM_DONE, n)
+    events = h.events(n)
+    names = [EVENT_NAMES[s.event] for s in events]
+    assert [e for e in names if e != 'STATE'] == [
+        'ACCEPTED', 'BLOCK_STARTED', 'BLOCK_DONE', 'PROGRAM_DONE'], names
+    assert 'STATE' in names[names.index('BLOCK_STARTED'):names.index('BLOCK_DONE')]
+    released = next(s for s in events if s.event == BoardStatus.EVENT_STATE)
+    assert 'released' in released.message
+    accepted, block_done = events[0], events[names.index('BLOCK_DONE')]
+    assert accepted.program_id == 3 and accepted.blocks_total == 1
+    assert block_done.block_id == 7 and block_done.blocks_done == 1
+    assert done.program_id == 3 and done.blocks_done == 1 and done.blocks_total == 1
+    assert done.state == BoardStatus.STATE_IDLE and done.fault == BoardStatus.FAULT_NONE
+    assert 80.0 <= block_done.revolutions < 81.0
+    # board time is simulation time: 80 revolutions need 80 periods of |omega| <= W at least
+    assert stamp(block_done) - stamp(released) >= 80.0 * TWO_PI / W
+    stamps = [stamp(s) for s in h.statuses]
+    assert all(b >= a for a, b in zip(stamps, stamps[1:])), 'board time went backwards'
+
+    # joint_states: D, E, F in rad and rad/s; D and F at -W and +W while the block runs
+    t_cut = max(stamp(s) for s in h.statuses[n:] if s.state == BoardStatus.STATE_RUN)
+    running = [m for m in h.joints if stamp(released) + 0.1 <= stamp(m) <= t_cut]
+    assert len(running) >= 3      # about 13 at 50 Hz; a loaded helper may miss some
+    last = running[-1]
+    assert list(last.name) == ['motor_d', 'motor_e', 'motor_f']
+    np.testing.assert_allclose(last.velocity, [-W, 0.0, W], rtol=0.01, atol=1e-9)
+    dt = stamp(running[-1]) - stamp(running[0])
+    dtheta = np.subtract(running[-1].position, running[0].position)
+    np.testing.assert_allclose(dtheta / dt, [-W, 0.0, W], rtol=0.01, atol=1e-9)
+
+    # odom: moved along +x; at rest, the pose of the ROS-free board simulation
+    assert h.spin_until(lambda: stamp(h.odom[-1]) > stamp(done) and h.at_rest())
+    pose = h.odom[-1].pose.pose
+    expected = offline_pose(Program((Block((-W, 0.0, W), 80, 0.0, 7),), 3))
+    assert pose.position.x > 1e-5
+    assert pose.position.x == pytest.approx(expected[0], rel=1e-6)
+    assert abs(pose.position.y) < 1e-3 * pose.position.x
+    assert abs(yaw(pose.orientation)) < 1e-6
+    assert h.joints[-1].velocity.tolist() == [0.0, 0.0, 0.0]
 
 
-def test_angle_stop_holds_the_motors_at_the_angle_until_another_stop(make):
-    # MotorCommand's angle stop, as a board applies it: the motors run on the driver's
-    # repeated command until motor F reaches the angle, then 0 V for as long as the
-    # commands carry that stop; an invalid stop is refused by field name.
+def test_odom_tf_leg_forces_frames_and_rep103_units(make):
+    # A rotation with every motor counterclockwise (+z) turns the platform counterclockwise:
+    # yaw grows and twist.angular.z > 0 (REP-103); /tf carries odom -> base_link as odom.
     h = make()
-    joints = h.subscribe('/joint_states', JointState)
-    h.wait_for_command_subscriber()
-    run = MotorCommand(mode=MotorCommand.VOLTAGE, value=[-1.3, 0.0, 1.3])
-    h.command_pub.publish(run)
-    assert h.spin_until(lambda: joints[-1].velocity[2] > 500.0)
-    stop = joints[-1].position[2] + 2.0 * math.pi * 20.0
-    run.stop_sense, run.stop_motor, run.stop_angle = MotorCommand.STOP_CCW, 2, stop
-    latched = []
-    deadline = time.monotonic() + TIMEOUT
-    while time.monotonic() < deadline and len(latched) < 100:
-        h.command_pub.publish(run)            # as the driver repeats it
-        h.executor.spin_once(timeout_sec=0.002)
-        if h.node._sim.angle_stop_latched:
-            latched.append(joints[-1])
-    assert len(latched) == 100
-    assert h.spin_until(lambda: joints[-1].velocity[2] == 0.0)
-    assert joints[-1].position[2] > stop       # spun down past the angle, then stuck
-    assert joints[-1].position[2] - stop < 2.0 * math.pi * 3.0
-    np.testing.assert_array_equal(h.node._sim.inputs, [0.0, 0.0, 0.0])
-    rejected = h.node._rejected
-    for field, value in (('stop_sense', 3), ('stop_motor', 4), ('stop_angle', math.inf)):
-        bad = MotorCommand(mode=MotorCommand.VOLTAGE, value=[0.0, 0.0, 1.3], stop_sense=1)
-        setattr(bad, field, value)
-        h.node.voltage_command_callback(bad)
-    assert h.node._rejected == rejected + 3
-    assert h.node._sim.angle_stop[2] == stop
-    run.stop_sense = MotorCommand.STOP_NONE   # released: the motors run again
-    h.command_pub.publish(run)
-    assert h.spin_until(lambda: joints[-1].velocity[2] > 500.0)
+    tf, legs = [], []
+    h.helper.create_subscription(TFMessage, '/tf', tf.append, RECORD_QOS)
+    h.helper.create_subscription(LegForces, 'leg_forces', legs.append, RECORD_QOS)
+    assert h.spin_until(lambda: tf and legs)
+    weight = PARAMS.platform.weight
+    assert sum(legs[-1].normal) == pytest.approx(weight, rel=1e-9)   # at rest: (M + 3m) g
+    assert legs[-1].mode == 'static' and legs[-1].header.frame_id == 'base_link'
+    n = len(h.statuses)
+    h.program_pub.publish(program_msg(4, block_msg((W_ROT, W_ROT, W_ROT), 30, 0.0, 1)))
+    done = h.wait_event(BoardStatus.EVENT_PROGRAM_DONE, n)
+    assert h.spin_until(lambda: stamp(h.odom[-1]) > stamp(done) and h.at_rest())
+    odom = h.odom[-1]
+    assert odom.header.frame_id == 'odom' and odom.child_frame_id == 'base_link'
+    q = odom.pose.pose.orientation
+    assert q.x ** 2 + q.y ** 2 + q.z ** 2 + q.w ** 2 == pytest.approx(1.0, abs=1e-12)
+    assert yaw(q) > 1e-3, 'a counterclockwise rotation must turn the platform +z'
+    assert max(m.twist.twist.angular.z for m in h.odom) > 0.0
+    expected = offline_pose(Program((Block((W_ROT,) * 3, 30, 0.0, 1),), 4))
+    assert yaw(q) == pytest.approx(expected[2], rel=1e-6)
+    by_stamp = {stamp(m): m for m in h.odom}
+    matched = 0
+    for message in tf:
+        (transform,) = message.transforms
+        assert transform.header.frame_id == 'odom' and transform.child_frame_id == 'base_link'
+        o = by_stamp.get(stamp(transform))
+        if o is not None:
+            assert transform.transform.translation.x == o.pose.pose.position.x
+            assert transform.transform.translation.y == o.pose.pose.position.y
+            assert transform.transform.rotation.z == o.pose.pose.orientation.z
+            assert transform.transform.rotation.w == o.pose.pose.orientation.w
+            matched += 1
+    assert matched >= 3
 
 
-def test_reset_returns_to_pose_with_motors_stopped(make):
-    h = make(motor_input='omega')
-    odom = h.subscribe('/odom', Odometry)
-    joints = h.subscribe('/joint_states', JointState)
-    h.wait_for_command_subscriber()
+def test_failed_motor_makes_a_rotation_block_end_with_a_phase_lock_fault(make):
+    h = make(failed_motors='E')
+    n = len(h.statuses)
+    h.program_pub.publish(program_msg(6, block_msg((W_ROT, W_ROT, W_ROT), 20, 0.0, 1),
+                                      block_msg((-W, 0.0, W), 20, 0.0, 2)))
+    fault = h.wait_event(BoardStatus.EVENT_FAULT, n)
+    started = h.wait_event(BoardStatus.EVENT_BLOCK_STARTED, n)
+    assert fault.fault == BoardStatus.FAULT_PHASE_LOCK and fault.state == BoardStatus.STATE_FAULT
+    assert 'group DEF not in step' in fault.message, fault.message
+    assert re.search(r'E error [-+][0-9.]+ rad, -?0\.0 rad/s', fault.message), fault.message
+    assert fault.blocks_done == 0 and fault.program_id == 6
+    sync_timeout = h.node.get_parameter('board.sync_timeout').value
+    assert stamp(fault) - stamp(started) == pytest.approx(sync_timeout, abs=0.01)
+    assert not any(s.event == BoardStatus.EVENT_PROGRAM_DONE for s in h.statuses[n:])
+    # the motors stop and the D/F block never runs: the queue went with the fault
+    assert h.spin_until(lambda: stamp(h.odom[-1]) > stamp(fault) + 0.5 and h.at_rest())
+    assert h.statuses[-1].state == BoardStatus.STATE_FAULT
+    assert [s.block_id for s in h.events(n) if s.event == BoardStatus.EVENT_BLOCK_STARTED] \
+        == [1]
+    assert abs(yaw(h.odom[-1].pose.pose.orientation)) < 1e-9
+    # /diagnostics (1 Hz wall) names the fault
+    diagnostics = []
+    h.helper.create_subscription(DiagnosticArray, '/diagnostics', diagnostics.append,
+                                 RECORD_QOS)
+
+    def fault_reported():
+        return any({kv.key: kv.value for kv in status.values}.get('board_fault')
+                   == 'phase_lock' for d in diagnostics for status in d.status)
+    assert h.spin_until(fault_reported)
+    # repaired at run time: the same rotation runs to its end
+    (result,) = h.node.set_parameters([Parameter('failed_motors', value='')])
+    assert result.successful, result.reason
+    n = len(h.statuses)
+    h.program_pub.publish(program_msg(7, block_msg((W_ROT, W_ROT, W_ROT), 20, 0.0, 1)))
+    done = h.wait_event(BoardStatus.EVENT_PROGRAM_DONE, n)
+    assert done.program_id == 7 and done.fault == BoardStatus.FAULT_NONE
+    assert h.spin_until(lambda: stamp(h.odom[-1]) > stamp(done) and h.at_rest())
+    assert yaw(h.odom[-1].pose.pose.orientation) > 1e-4   # turned counterclockwise
+
+
+# -- motor commands ---------------------------------------------------------------------
+
+def test_omega_command_moves_the_platform_at_the_paper_step(make):
+    # board.command_timeout 0: at real_time_factor 0 the board runs many times faster than
+    # the wall clock, so a command repeated at a wall rate would not feed its watchdog.
+    h = make(**{'board.command_timeout': 0.0})
+    n = len(h.statuses)
     h.command((-W, 0.0, W))
-    assert h.spin_until(lambda: odom[-1].pose.pose.position.x > 1e-5)
-    t_before = stamp(odom[-1])
-    response = h.call(Reset, '/simulator/reset', Reset.Request(x=0.01, y=-0.02, psi=0.5))
+    accepted = h.wait_event(BoardStatus.EVENT_ACCEPTED, n)
+    assert accepted.program_id == 0 and 'speed command' in accepted.message
+    assert h.spin_until(lambda: h.statuses[-1].state == BoardStatus.STATE_RUN)
+    t0 = stamp(h.statuses[-1]) + 0.2          # past the spin-up
+    h.wait_sim_time(t0 + 1.0)
+    samples = np.array([(stamp(m), m.pose.pose.position.x, m.pose.pose.position.y)
+                        for m in h.odom if t0 <= stamp(m) <= t0 + 1.0])
+    assert len(samples) > 10
+    slope = np.polyfit(samples[:, 0], samples[:, 1], 1)[0]
+    expected = x_total(PARAMS.platform, W) * W / TWO_PI   # Eq. 38 times revolutions per s
+    assert slope == pytest.approx(expected, rel=0.05)
+    assert np.max(np.abs(samples[:, 2])) < 1e-3 * np.ptp(samples[:, 1])
+    assert h.odom[-1].twist.twist.linear.x != 0.0
+    assert not any(s.event == BoardStatus.EVENT_FAULT for s in h.statuses[n:])
+    # all zeros stops the board: STOPPED, the motors coast to rest
+    n = len(h.statuses)
+    h.command((0.0, 0.0, 0.0))
+    stopped = h.wait_event(BoardStatus.EVENT_STOPPED, n)
+    assert stopped.state == BoardStatus.STATE_COAST
+    assert h.spin_until(h.at_rest)
+
+
+def test_the_board_watchdog_ends_an_unrenewed_command_after_its_timeout_of_board_time(make):
+    h = make()                                 # board.command_timeout 0.5 s (board time)
+    n = len(h.statuses)
+    h.command((-W, 0.0, W))
+    accepted = h.wait_event(BoardStatus.EVENT_ACCEPTED, n)
+    fault = h.wait_event(BoardStatus.EVENT_FAULT, n)
+    assert fault.fault == BoardStatus.FAULT_WATCHDOG and 'watchdog' in fault.message
+    assert stamp(fault) - stamp(accepted) == pytest.approx(0.5, abs=0.005)
+    assert h.spin_until(h.at_rest)
+
+
+def test_a_command_renewed_in_board_time_runs_on_at_real_time(make):
+    # real_time_factor 1: the command is repeated every 0.1 s of simulation time (read from
+    # the odom stamps), well within the board's 0.5 s watchdog; then silence ends it.
+    h = make(real_time_factor=1.0)
+    n = len(h.statuses)
+    h.command((-W, 0.0, W))
+    accepted = h.wait_event(BoardStatus.EVENT_ACCEPTED, n)
+    x0 = h.odom[-1].pose.pose.position.x
+    last_sent = stamp(accepted)
+    t_end = stamp(accepted) + 1.5
+    deadline = time.monotonic() + TIMEOUT
+    while h.sim_time() < t_end:
+        assert time.monotonic() < deadline, 'simulation time does not advance'
+        if h.sim_time() >= last_sent + 0.1:
+            last_sent = h.sim_time()
+            h.command((-W, 0.0, W))
+        h.executor.spin_once(timeout_sec=0.005)
+    assert not any(s.event == BoardStatus.EVENT_FAULT for s in h.statuses[n:]), \
+        [s.message for s in h.events(n)]
+    assert h.statuses[-1].state == BoardStatus.STATE_RUN
+    assert h.odom[-1].pose.pose.position.x > x0 + 1e-5
+    fault = h.wait_event(BoardStatus.EVENT_FAULT, n)
+    assert fault.fault == BoardStatus.FAULT_WATCHDOG
+    assert 0.5 <= stamp(fault) - last_sent < 1.5
+
+
+def test_voltage_command_drives_the_motors_with_its_angle_terms(make):
+    h = make(**{'board.command_timeout': 0.0})
+    n = len(h.statuses)
+    h.command((-1.3, 0.0, 1.3), mode=MotorCommand.VOLTAGE, sin_term=(VG, 0.0, VG))
+    accepted = h.wait_event(BoardStatus.EVENT_ACCEPTED, n)
+    assert accepted.state == BoardStatus.STATE_VOLTAGE and 'voltage' in accepted.message
+    t = stamp(accepted) + 0.5                 # > 10 mechanical time constants (40 ms)
+    status = h.newest(h.statuses, t)
+    assert status.state == BoardStatus.STATE_VOLTAGE
+    assert list(status.voltage) == [-1.3, 0.0, 1.3]          # passed through as sent
+    w = steady_state_speed(PARAMS.motor, 1.3)                 # Eq. 11, gravity cancelled
+    np.testing.assert_allclose(h.newest(h.joints, t).velocity, [-w, 0.0, w], rtol=2e-3)
+
+
+def test_ideal_speed_sources_take_speeds_and_refuse_voltages(make):
+    h = make(motor_model='ideal', **{'board.command_timeout': 0.0})
+    n = len(h.statuses)
+    h.command((1.0, 0.0, -1.0), mode=MotorCommand.VOLTAGE)
+    rejected = h.wait_event(BoardStatus.EVENT_REJECTED, n)
+    assert 'need DC motors' in rejected.message
+    h.command((-W, 0.0, W))
+    assert h.spin_until(lambda: h.statuses[-1].state == BoardStatus.STATE_RUN)
+    joints = h.newest(h.joints, stamp(h.statuses[-1]) + 0.1)
+    assert joints.velocity.tolist() == [-W, 0.0, W]          # ideal: the setpoints exactly
+
+
+def test_refused_input_is_reported_and_the_node_runs_on(make):
+    h = make()
+    tip, hop = omega_tip(PARAMS.platform), omega_hop(PARAMS.platform)
+    whole_command = serialize_message(MotorCommand(mode=MotorCommand.OMEGA,
+                                                   value=[-W, 0.0, W]))
+    whole_program = serialize_message(program_msg(2, block_msg((-W, 0.0, W), 5)))
+
+    def nan_command():
+        msg = MotorCommand(mode=MotorCommand.OMEGA)
+        msg.value[1] = math.nan
+        return msg
+
+    cases = [
+        ('truncated MotorCommand bytes', h.command_pub, whole_command[:-12],
+         ('do not decode',)),
+        ('MotorCommand value with 2 entries', h.command_pub,
+         MotorCommand(mode=MotorCommand.OMEGA, value=[-W_ROT, W_ROT, SHORT_ARRAY_GARBAGE]),
+         ("'value[2]'", 'subnormal')),
+        ('NaN speed', h.command_pub, nan_command(), ("'value[1]'", 'finite')),
+        ('mode 7', h.command_pub, MotorCommand(mode=7), ("'mode'",)),
+        ('angle term in OMEGA mode', h.command_pub,
+         MotorCommand(mode=MotorCommand.OMEGA, value=[-W, 0.0, W], sin_term=[0.1, 0.0, 0.0]),
+         ("'sin_term'", 'OMEGA')),
+        ('translation beyond tipping', h.command_pub,
+         MotorCommand(mode=MotorCommand.OMEGA, value=[-1.05 * tip, 0.0, 1.05 * tip]),
+         ('translation speed limit', 'omega_tip')),
+        ('voltage above the limit', h.command_pub,
+         MotorCommand(mode=MotorCommand.VOLTAGE, value=[1.6, 0.0, -1.6]),
+         ('voltage limit',)),
+        ('truncated StepProgram bytes', h.program_pub, whole_program[:-12],
+         ('do not decode',)),
+        ('NaN in a block', h.program_pub, program_msg(2, block_msg((-W, math.nan, W), 5)),
+         ('blocks[0]', 'finite')),
+        ('omega with 2 entries', h.program_pub,
+         program_msg(2, block_msg((-W_ROT, W_ROT, SHORT_ARRAY_GARBAGE), 5)),
+         ('blocks[0].omega', 'subnormal')),
+        ('stop_phase out of range', h.program_pub,
+         program_msg(2, block_msg((-W, 0.0, W), 5, 7.0)), ('stop_phase', 'out of range')),
+        ('rotation beyond hopping', h.program_pub,
+         program_msg(2, block_msg((1.02 * hop,) * 3, 5)), ('rotation speed limit', 'omega_hop')),
+        ('open-ended block before another', h.program_pub,
+         program_msg(2, block_msg((-W, 0.0, W), 0), block_msg((-W, 0.0, W), 5)),
+         ('blocks[0]', 'not the last block')),
+    ]
+    for what, publisher, message, words in cases:
+        n = len(h.statuses)
+        publisher.publish(message)
+        report = h.wait_event(BoardStatus.EVENT_REJECTED, n)
+        for word in words:
+            assert word in report.message, f'{what}: {report.message!r}'
+        assert not any(s.event == BoardStatus.EVENT_ACCEPTED for s in h.statuses[n:]), what
+    assert all(s.state == BoardStatus.STATE_IDLE for s in h.statuses), \
+        'a refusal changed the board'
+    assert h.joints[-1].velocity.tolist() == [0.0, 0.0, 0.0]
+    assert h.node._rejected == len(cases)
+    diagnostics = []                             # 1 Hz of wall time: the count of refusals
+    h.helper.create_subscription(DiagnosticArray, '/diagnostics', diagnostics.append,
+                                 RECORD_QOS)
+    assert h.spin_until(lambda: any(
+        {kv.key: kv.value for kv in status.values}.get('rejected_commands') == str(len(cases))
+        for d in diagnostics for status in d.status))
+    # still running: a good program runs to its end
+    n = len(h.statuses)
+    h.program_pub.publish(program_msg(9, block_msg((-W, 0.0, W), 10, 0.0, 1)))
+    h.wait_event(BoardStatus.EVENT_PROGRAM_DONE, n)
+    assert not any(s.event == BoardStatus.EVENT_REJECTED for s in h.statuses[n:])
+
+
+# -- services ---------------------------------------------------------------------------
+
+def test_reset_puts_the_pose_back_with_the_motors_at_rest_and_time_goes_on(make):
+    h = make(**{'board.command_timeout': 0.0})
+    h.command((-W, 0.0, W))
+    assert h.spin_until(lambda: h.odom[-1].pose.pose.position.x > 1e-5
+                        and h.statuses[-1].state == BoardStatus.STATE_RUN)
+    t_before, n_status = h.sim_time(), len(h.statuses)
+    response = h.call(Reset, 'simulator/reset', Reset.Request(x=0.01, y=-0.02, psi=0.5))
     assert response.success, response.message
-    n = len(odom)
-    h.wait_sim_time(odom, stamp(odom[-1]) + 0.05)
-    after = [m for m in odom[n:] if stamp(m) > t_before]
-    assert after, 'no odom after the reset'
-    for msg in after[-5:]:
+    # the simulation ran on while the call was under way: the reset's time, from the node
+    t_reset = h.node.sim_time
+    assert t_reset >= t_before
+    # the last snapshot before the reset may go out after it, stamped t_reset (to the ns)
+    t_after = t_reset + 0.005
+    h.newest(h.odom, t_reset + 0.2)
+    h.newest(h.joints, t_reset + 0.2)
+    h.newest(h.statuses, t_reset + 0.2)
+    after = [m for m in h.odom if stamp(m) > t_after]
+    for msg in after:                          # the board powered up afresh: all at rest
         pos, ori = msg.pose.pose.position, msg.pose.pose.orientation
         assert (pos.x, pos.y) == pytest.approx((0.01, -0.02), abs=1e-15)
-        assert 2.0 * math.atan2(ori.z, ori.w) == pytest.approx(0.5, abs=1e-12)
-        assert msg.twist.twist.linear.x == 0.0
-    assert joints[-1].velocity.tolist() == [0.0, 0.0, 0.0]
-    stamps = [stamp(m) for m in odom]
-    assert all(b > a for a, b in zip(stamps, stamps[1:])), 'time went backwards at reset'
-    bad = h.call(Reset, '/simulator/reset', Reset.Request(x=math.nan))
+        assert yaw(ori) == pytest.approx(0.5, abs=1e-12)
+        twist = msg.twist.twist
+        assert (twist.linear.x, twist.linear.y, twist.angular.z) == (0.0, 0.0, 0.0)
+    assert all(m.velocity.tolist() == [0.0, 0.0, 0.0]
+               for m in h.joints if stamp(m) > t_after)
+    assert all(s.state == BoardStatus.STATE_IDLE and s.program_id == 0
+               for s in h.statuses if stamp(s) > t_after)
+    for store in (h.odom, h.joints):
+        stamps = [stamp(m) for m in store]
+        assert all(b > a for a, b in zip(stamps, stamps[1:])), 'time went backwards at reset'
+    stamps = [stamp(m) for m in h.statuses]
+    assert all(b >= a for a, b in zip(stamps, stamps[1:])), 'board time went backwards'
+    assert max(stamps[n_status:]) > t_before       # board time on the published clock
+    # the next translation goes along the platform's x axis, at psi = 0.5 in odom
+    n = len(h.statuses)
+    h.program_pub.publish(program_msg(5, block_msg((-W, 0.0, W), 40, 0.0, 1)))
+    done = h.wait_event(BoardStatus.EVENT_PROGRAM_DONE, n)
+    assert h.spin_until(lambda: stamp(h.odom[-1]) > stamp(done) and h.at_rest())
+    pos = h.odom[-1].pose.pose.position
+    dx, dy = pos.x - 0.01, pos.y + 0.02
+    assert math.hypot(dx, dy) > 1e-5
+    assert math.atan2(dy, dx) == pytest.approx(0.5, abs=1e-3)
+    body = [m.twist.twist.linear for m in h.odom if stamp(m) > stamp(done) - 0.3]
+    assert max(abs(v.x) for v in body) > 1e3 * max(abs(v.y) for v in body)   # base_link
+    bad = h.call(Reset, 'simulator/reset', Reset.Request(x=math.nan))
     assert not bad.success and 'finite' in bad.message
 
 
-def test_pause_stops_sim_time(make):
+def test_pause_stops_simulation_time_and_resume_goes_on(make):
     h = make()
-    odom = h.subscribe('/odom', Odometry)
-    response = h.call(SetBool, '/simulator/pause', SetBool.Request(data=True))
-    assert response.success
+    response = h.call(SetBool, 'simulator/pause', SetBool.Request(data=True))
+    assert response.success and response.message == 'paused'
     t_paused = h.node.sim_time
-    n = len(odom)
-    h.spin_until(lambda: False, timeout=0.3)
+    n = len(h.odom)
+    h.spin_until(lambda: False, timeout=0.5)
     assert h.node.sim_time == t_paused
-    assert all(stamp(m) <= t_paused for m in odom[n:])
-    assert h.call(SetBool, '/simulator/pause', SetBool.Request(data=False)).success
-    h.wait_sim_time(odom, t_paused + 0.05)
+    assert all(stamp(m) <= t_paused + 1e-9 for m in h.odom[n:])   # stamps: whole ns
+    again = h.call(SetBool, 'simulator/pause', SetBool.Request(data=True))
+    assert again.success and again.message == 'already paused'
+    assert h.call(SetBool, 'simulator/pause', SetBool.Request(data=False)).success
+    h.wait_sim_time(t_paused + 0.1)
 
 
-def test_tipping_above_omega_tip(make):
-    h = make(motor_input='omega')
-    odom = h.subscribe('/odom', Odometry)
-    legs = h.subscribe('/leg_forces', LegForces)
-    h.wait_for_command_subscriber()
-    w = 1.07 * omega_tip(PARAMS.platform)
-    h.command((-w, 0.0, w))
-    assert h.spin_until(lambda: legs[-1].state == LegForces.STATE_TIPPED)
-    assert h.spin_until(lambda: legs[-1].mode == 'tipping')
-    t_tip = stamp(legs[-1])
-    h.wait_sim_time(odom, t_tip + 0.05)
-    after = [m for m in odom if stamp(m) >= t_tip]
-    poses = {(m.pose.pose.position.x, m.pose.pose.position.y) for m in after}
-    assert len(after) > 5 and len(poses) == 1, 'odom not frozen after tipping'
-    assert h.node._sim.motor_speeds[2] == w  # motors keep spinning
-    assert h.call(Reset, '/simulator/reset', Reset.Request()).success
-    assert h.spin_until(lambda: legs[-1].state != LegForces.STATE_TIPPED
-                        and legs[-1].mode == 'static')
-
-
-def test_bad_commands_rejected_node_keeps_publishing(make):
-    h = make(motor_input='omega')
-    joints = h.subscribe('/joint_states', JointState)
-    h.wait_for_command_subscriber()
-    bad = [MotorCommand(mode=7), MotorCommand(mode=MotorCommand.VOLTAGE)]
-    bad.append(MotorCommand(mode=MotorCommand.OMEGA))
-    bad[-1].value[1] = math.nan
-    bad.append(MotorCommand(mode=MotorCommand.OMEGA))
-    bad[-1].value[0] = 1e9  # beyond the speed limit
-    bad.append(MotorCommand(mode=MotorCommand.OMEGA))
-    bad[-1].value[2] = 4.65e-310  # subnormal: what a short array usually turns into
-    for msg in bad:
-        h.command_pub.publish(msg)
-    assert h.spin_until(lambda: h.node._rejected >= len(bad))
-    # A wrong-length value (Kilted does not check fields) sent over DDS: a float64[3]
-    # has no length on the wire, so what arrives depends on the sender's memory; and
-    # truncated raw CDR bytes, which never reach the callback.  Delivered directly,
-    # the wrong length is rejected.
-    short = MotorCommand(mode=MotorCommand.OMEGA)
-    short.value = [1.0, 2.0]
-    h.command_pub.publish(short)
-    h.command_pub.publish(serialize_message(MotorCommand(mode=MotorCommand.OMEGA))[:-12])
-    rejected = h.node._rejected
-    h.node.voltage_command_callback(short)
-    assert h.node._rejected == rejected + 1
-    long = MotorCommand(mode=MotorCommand.OMEGA)
-    long.value = [1.0, 2.0, 3.0, 4.0]
-    h.node.voltage_command_callback(long)
-    assert h.node._rejected == rejected + 2
-    # still publishing, and a good command still works
-    h.wait_sim_time(joints, stamp(joints[-1]) + 0.05)
-    assert all(math.isfinite(v) for v in joints[-1].velocity)
-    h.command((-W, 0.0, W))
-    assert h.spin_until(lambda: joints[-1].velocity.tolist() == [-W, 0.0, W])
-
-
-def test_bytes_that_do_not_decode_are_rejected_and_the_node_runs_on(make):
-    # Truncated CDR (a careless or broken publisher) used to raise inside the executor
-    # when a field did not convert, which stopped the simulator; it is now taken raw and
-    # rejected with the reason.
-    h = make(motor_input='omega')
-    joints = h.subscribe('/joint_states', JointState)
-    h.wait_for_command_subscriber()
-    rejected = h.node._rejected
-    whole = serialize_message(MotorCommand(mode=MotorCommand.OMEGA, stop_sense=1))
-    for cut in (4, 9, 12, 30):
-        h.command_pub.publish(whole[:-cut])
-    assert h.spin_until(lambda: h.node._rejected >= rejected + 4)
-    h.command((-W, 0.0, W))
-    assert h.spin_until(lambda: joints[-1].velocity.tolist() == [-W, 0.0, W])
-
-
-def test_watchdog_stops_motors(make):
-    h = make(motor_input='omega', command_timeout_s=0.2)
-    joints = h.subscribe('/joint_states', JointState)
-    h.wait_for_command_subscriber()
-    h.command((-W, 0.0, W))
-    assert h.spin_until(lambda: joints[-1].velocity[2] == W)
-    t_on = min(stamp(m) for m in joints if m.velocity[2] == W)
-    assert h.spin_until(lambda: joints[-1].velocity[2] == 0.0)
-    t_off = min(stamp(m) for m in joints if m.velocity[2] == 0.0 and stamp(m) > t_on)
-    assert t_off - t_on == pytest.approx(0.2, abs=0.02)
-
-
-def test_closed_orbit_and_static_modes(make):
-    h = make(motor_input='omega')
-    legs = h.subscribe('/leg_forces', LegForces)
-    h.wait_for_command_subscriber()
-    assert legs[-1].mode == 'static'
-    w = 9400.0 * RPM
-    h.command((-w, 0.0, w))
-    assert h.spin_until(lambda: legs[-1].mode == 'closed_orbit')
-    h.command((0.0, 0.0, 0.0))
-    assert h.spin_until(lambda: legs[-1].mode == 'static')
+def test_clock_is_published_with_publish_clock_only(make):
+    h = make()
+    assert h.helper.count_publishers('/clock') == 0
+    h.close()
+    h = make(publish_clock=True)
+    clock = []
+    h.helper.create_subscription(Clock, '/clock', clock.append, RECORD_QOS)
+    assert h.spin_until(lambda: len(clock) > 20)
+    times = [m.clock.sec + 1e-9 * m.clock.nanosec for m in clock]
+    assert all(b > a for a, b in zip(times, times[1:]))
+    odom_times = {stamp(m) for m in h.odom}
+    assert odom_times & set(times), '/clock is not the time of odom'
+    period = 1.0 / h.node.get_parameter('publish_rate_hz').value
+    ticks = np.diff(times) / period               # whole publish ticks (a loaded helper
+    np.testing.assert_allclose(ticks, np.round(ticks), atol=1e-6)   # may miss one)
+    assert np.median(ticks) == pytest.approx(1.0)

@@ -182,7 +182,7 @@ def test_a_program_runs_on_board_time(graph):
     (MotorCommand.VOLTAGE, (3.0, 0.0, -3.0), 'voltage limit'),
 ])
 def test_refused_commands_never_reach_the_board(graph, mode, values, words):
-    procs, client, logs = graph
+    procs, client, _ = graph
     client.stop()
     n = len(client.status)
     for _ in range(3):
@@ -190,7 +190,9 @@ def test_refused_commands_never_reach_the_board(graph, mode, values, words):
         client.run_for(0.2)
     assert not any(m.event == BoardStatus.EVENT_ACCEPTED for m in client.status[n:])
     assert all(m.state == BoardStatus.STATE_IDLE for m in client.status[n:])
-    assert client.spin_until(lambda: words in (logs / 'driver.log').read_text(), 10.0)
+    # the driver says why at once on /diagnostics (its log lines are throttled)
+    assert client.spin_until(lambda: client.diag('motor board') is not None
+                             and words in client.diag('motor board').message, 10.0)
     assert all(p.poll() is None for p in procs.values())
 
 

@@ -48,7 +48,7 @@ from .common import (
     run_until_signal, subnormal_reason, validate_angle_terms, validate_motor_command,
 )
 from ..board.limits import SpeedLimits
-from ..board.status import FAULTS, STATES
+from ..board.status import EV_FAULT, EV_REJECTED, FAULTS, STATES
 
 __all__ = ['DriverNode', 'main']
 
@@ -190,7 +190,9 @@ class DriverNode(Node):
         """Keep the board's newest status; report faults and refusals at once."""
         status = status_from_msg(msg)
         self._status = status
-        if status.event_name in ('fault', 'rejected'):
+        # codes out of range (a newer or broken board; Kilted checks no fields) are kept
+        # and shown as '?', never raised out of the callback, which would stop the driver
+        if status.event in (EV_FAULT, EV_REJECTED):
             self.get_logger().warning(f'board {status.event_name}: {status.message}')
             self._publish_diagnostics()
 
@@ -213,8 +215,8 @@ class DriverNode(Node):
                       KeyValue(key='speed_rad_s', value=', '.join(
                           f'{v:.2f}' for v in status.speed)),
                       KeyValue(key='board_time_s', value=f'{status.t:.6f}')]
-        if self._last_refusal and level == DiagnosticStatus.OK:
-            level = DiagnosticStatus.WARN
+        if self._last_refusal:   # shown whatever the board's state (none yet, a fault)
+            level = max(level, DiagnosticStatus.WARN)
             text += f'; last refused {self._last_refusal}'
         values.append(KeyValue(key='refused', value=str(self._refused)))
         msg = DiagnosticArray(status=[DiagnosticStatus(
