@@ -79,7 +79,6 @@ def test_constants():
     for names, prefix in ((board_status.STATES, 'STATE_'), (board_status.FAULTS, 'FAULT_')):
         assert [getattr(BoardStatus, prefix + n.upper()) for n in names] == list(
             range(len(names)))
-    assert BoardStatus.FAULT_LINK == len(board_status.FAULTS)   # the bridge's own fault
     assert [getattr(BoardStatus, 'EVENT_' + n.upper()) for n in board_status.EVENTS] == list(
         range(len(board_status.EVENTS)))
     states = ['STUCK', 'SLIDING', 'PIVOT_A', 'PIVOT_B', 'PIVOT_C', 'TIPPED']

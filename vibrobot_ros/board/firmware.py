@@ -284,9 +284,19 @@ class MotorBoard:
 
     # -- host side ---------------------------------------------------------------------
     def heartbeat(self):
-        """Feed the watchdog (any accepted host message does too); return ''."""
+        """
+        Feed the watchdog as an accepted command does; return ''.
+
+        For a host that holds a command it means to keep: over the serial link
+        only commands feed it, not the link's HEARTBEAT frames, so a host whose
+        driver died cannot keep an open-ended motion running.
+        """
         self._host_k = self._k
         return ''
+
+    def set_command_timeout(self, seconds):
+        """Set the watchdog of open-ended motions [s] (0 = off), e.g. from a host's HELLO."""
+        self.config = self.config.replace(command_timeout=float(seconds))
 
     def load_program(self, program, append=False):
         """

@@ -4,21 +4,26 @@ Backend contract of the hardware bridge, modelled on ros2_control's ``SystemInte
 ros2_control drives a hardware component through a life cycle
 (``on_configure``, ``on_activate``, ``on_deactivate``, ``on_cleanup``,
 ``on_error``) and, while it is active, calls ``read()`` then ``write()`` every
-control period.  :class:`SystemBackend` keeps those names and states:
+cycle.  :class:`SystemBackend` keeps those names and states:
 
     UNCONFIGURED --on_configure--> INACTIVE --on_activate--> ACTIVE
     ACTIVE --on_deactivate--> INACTIVE --on_cleanup--> UNCONFIGURED
     any --(a failed transition, read or write)--> ERROR --on_configure--> INACTIVE
 
-Each transition returns a :class:`CallbackReturn`; ``read``/``write`` return
-a :class:`ReturnType`.  Any failure calls :meth:`SystemBackend.on_error`,
-which puts the hardware in its safe state (every motor 0 V, as far as the
-link still allows) and records the reason in ``last_error``; the bridge then
-retries ``on_configure`` / ``on_activate`` (reconnection).  Subclasses
-implement the ``_configure``, ``_activate``, ``_deactivate``, ``_cleanup``,
-``_safe_state``, ``_read`` and ``_write`` hooks and raise
-:class:`HardwareError` on failure; the public methods handle the state
-machine.
+Each transition returns a :class:`CallbackReturn`.  ``read`` returns the
+board's reports since the last call (:class:`Reports`: motor states and
+board status reports); ``write`` sends one host command (:class:`
+VoltageCommand`, :class:`SpeedCommand`, :class:`StopCommand`,
+:class:`ProgramCommand`) or, with none, keeps the link alive.  A command the
+board cannot take (no board loop, a refused program) is not a failure: it
+comes back as a reason in words.  A failure of the link calls
+:meth:`SystemBackend.on_error`, which puts the hardware in its safe state
+(every motor 0 V, as far as the link still allows) and records the reason in
+``last_error``; the bridge then retries ``on_configure`` / ``on_activate``
+(reconnection).  Subclasses implement the ``_configure``, ``_activate``,
+``_deactivate``, ``_cleanup``, ``_safe_state``, ``_read`` and ``_write``
+hooks and raise :class:`HardwareError` on failure; the public methods handle
+the state machine.
 """
 
 from dataclasses import dataclass, field
@@ -27,7 +32,8 @@ import math
 from typing import Tuple
 
 __all__ = ['BackendState', 'BoardInfo', 'CallbackReturn', 'HardwareError', 'MotorStates',
-           'ReturnType', 'SystemBackend']
+           'ProgramCommand', 'Reports', 'ReturnType', 'SpeedCommand', 'StopCommand',
+           'SystemBackend', 'VoltageCommand']
 
 
 class BackendState(enum.Enum):
@@ -69,16 +75,25 @@ class BoardInfo:
     position_sensing: bool = False
     current_sensing: bool = False
     angle_terms: bool = False       # applies angle-locked voltage terms (protocol v2, bit 3)
+    board_loop: bool = False        # runs the fast loop (protocol v3, bit 4)
     report_period_s: float = math.nan
-    watchdog_s: float = math.nan
+    watchdog_s: float = math.nan    # link watchdog, or the board loop's command timeout; 0 off
     v_max: float = math.nan
+
+    @property
+    def kind(self):
+        """'board loop' or 'voltage pass-through' (or 'not connected')."""
+        if not self.protocol_version:
+            return 'not connected'
+        return 'board loop' if self.board_loop else 'voltage pass-through'
 
 
 @dataclass
 class MotorStates:
-    """The newest state of motors D, E, F; None where the board does not sense it."""
+    """One STATE report of motors D, E, F; None where the board does not sense it."""
 
     stamp: float = math.nan                       # sampling time, host monotonic clock [s]
+    board_time: float = math.nan                  # the board's clock [s]
     voltages: Tuple[float, float, float] = (0.0, 0.0, 0.0)   # applied by the board [V]
     positions: Tuple[float, float, float] = None  # unwrapped angles [rad]
     velocities: Tuple[float, float, float] = None  # [rad/s]
@@ -87,6 +102,50 @@ class MotorStates:
     watchdog_tripped: bool = False
     fault: bool = False
     extra: dict = field(default_factory=dict)
+
+
+@dataclass
+class Reports:
+    """What the board sent since the last read: STATE reports and status reports, oldest first."""
+
+    states: list = field(default_factory=list)      # MotorStates
+    statuses: list = field(default_factory=list)    # vibrobot_ros.board.BoardStatus
+
+
+@dataclass(frozen=True)
+class VoltageCommand:
+    """Drive the motors at ``volts`` [V] with angle-locked ``sin_term``, ``cos_term`` [V]."""
+
+    volts: Tuple[float, float, float]
+    sin_term: Tuple[float, float, float] = (0.0, 0.0, 0.0)
+    cos_term: Tuple[float, float, float] = (0.0, 0.0, 0.0)
+
+    @property
+    def moving(self):
+        """True unless every value is 0 (a stop)."""
+        return any(float(v) != 0.0 for v in (*self.volts, *self.sin_term, *self.cos_term))
+
+
+@dataclass(frozen=True)
+class SpeedCommand:
+    """Run the motors at the signed speeds ``omega`` [rad/s] (the board's speed loop)."""
+
+    omega: Tuple[float, float, float]
+
+
+@dataclass(frozen=True)
+class StopCommand:
+    """Every motor to 0 V, the board's queue cleared."""
+
+    reason: str = 'stop'
+
+
+@dataclass(frozen=True)
+class ProgramCommand:
+    """Run a :class:`~vibrobot_ros.board.program.Program` (``append``: after the running one)."""
+
+    program: object
+    append: bool = False
 
 
 class SystemBackend:
@@ -108,7 +167,7 @@ class SystemBackend:
         raise NotImplementedError
 
     def _deactivate(self):
-        """Command 0 V and disable the motors."""
+        """Stop and disable the motors."""
         raise NotImplementedError
 
     def _cleanup(self):
@@ -120,11 +179,11 @@ class SystemBackend:
         raise NotImplementedError
 
     def _read(self, timeout):
-        """Process input for up to ``timeout`` s; return the new MotorStates or None."""
+        """Process input for up to ``timeout`` s; return the :class:`Reports` since the last."""
         raise NotImplementedError
 
-    def _write(self, volts, sin_term, cos_term):
-        """Send the voltages and their angle-locked terms (and the heartbeat when due)."""
+    def _write(self, command):
+        """Send ``command`` (None: keep the link alive); return '' or why it cannot go."""
         raise NotImplementedError
 
     # -- life cycle ------------------------------------------------------------------------
@@ -155,7 +214,7 @@ class SystemBackend:
         return CallbackReturn.SUCCESS
 
     def on_deactivate(self):
-        """ACTIVE -> INACTIVE (0 V, motors disabled)."""
+        """ACTIVE -> INACTIVE (stopped, motors disabled)."""
         if self.state is not BackendState.ACTIVE:
             return CallbackReturn.FAILURE
         try:
@@ -204,8 +263,8 @@ class SystemBackend:
         """
         Process the hardware's input for up to ``timeout`` s.
 
-        Returns ``(ReturnType, MotorStates or None)``: the newest report if
-        one arrived, None otherwise; ERROR (and the error state) on a failure.
+        Returns ``(ReturnType, Reports or None)``: the reports since the last
+        read; ERROR (and the error state) on a failure.
         """
         if self.state not in (BackendState.INACTIVE, BackendState.ACTIVE):
             return ReturnType.ERROR, None
@@ -215,22 +274,22 @@ class SystemBackend:
             self.on_error(str(exc))
             return ReturnType.ERROR, None
 
-    def write(self, volts, sin_term=(0.0, 0.0, 0.0), cos_term=(0.0, 0.0, 0.0)):
+    def write(self, command=None):
         """
-        Command the voltages of D, E, F [V] (ACTIVE only; INACTIVE sends a heartbeat).
+        Send a host command (ACTIVE only), or with None keep the link alive.
 
-        Motor i is driven at ``volts[i] + sin_term[i] sin(theta_i) + cos_term[i]
-        cos(theta_i)``; a board that cannot apply the angle-locked terms
-        (``info.angle_terms`` false) gets ``volts`` alone.
+        Returns ``(ReturnType, reason)``: ``reason`` is '' when the command went
+        out, else why the board cannot take it (the link is fine); ERROR (and
+        the error state) when the link failed.  INACTIVE, only the link is
+        kept alive and a command is refused.
         """
-        zero = (0.0, 0.0, 0.0)
         if self.state is BackendState.INACTIVE:
-            volts, sin_term, cos_term = zero, zero, zero
+            if command is not None:
+                return ReturnType.OK, 'the motors are disabled (backend inactive)'
         elif self.state is not BackendState.ACTIVE:
-            return ReturnType.ERROR
+            return ReturnType.ERROR, f'no link to the board ({self.state.value})'
         try:
-            self._write(volts, sin_term, cos_term)
+            return ReturnType.OK, self._write(command)
         except HardwareError as exc:
             self.on_error(str(exc))
-            return ReturnType.ERROR
-        return ReturnType.OK
+            return ReturnType.ERROR, str(exc)

@@ -31,7 +31,7 @@ from rclpy.signals import SignalHandlerOptions
 from ..params import load_params, PARAMETER_SCHEMA, params_from_mapping
 
 __all__ = [
-    'DEFAULT_QOS', 'MOTOR_NAMES', 'RANGE_HIGH_FINITE', 'check_platform_update',
+    'DEFAULT_QOS', 'MOTOR_NAMES', 'STATUS_QOS', 'RANGE_HIGH_FINITE', 'check_platform_update',
     'board_config_from_node', 'check_board_update', 'command_limit_reason',
     'decode_motor_command', 'declare_board_parameters', 'declare_platform_parameters',
     'double_descriptor', 'params_from_node',
@@ -50,6 +50,10 @@ RANGE_HIGH_FINITE = 1e9
 DEFAULT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
                          reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.VOLATILE)
+#: QoS of board/status: every event must reach the host (keep last 100).
+STATUS_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
+                        reliability=ReliabilityPolicy.RELIABLE,
+                        durability=DurabilityPolicy.VOLATILE)
 
 # MotorCommand.mode values (vibrobot_interfaces/msg/MotorCommand.msg).
 _MODE_NAMES = {0: 'VOLTAGE', 1: 'OMEGA'}

@@ -5,74 +5,45 @@ Hardware bridge node: the physical platform's motor board in place of the simula
 ``vibrobot-hardware-bridge``)::
 
     vibrobot-hardware-bridge --ros-args --params-file config/platform.yaml \\
-        -p port:=/dev/ttyACM0 -p baud:=460800
+        -p port:=/dev/ttyACM0
 
-The motor side is the simulator's (same topics, types and QoS, so the driver
-and the planner do not know which one runs):
+The board side is the simulator's (same names, types and QoS; relative names
+but ``/tf`` and ``/diagnostics``), so the driver and the planner do not know
+which one runs:
 
-- subscribes ``/motors/voltage_command`` (vibrobot_interfaces/MotorCommand,
-  mode VOLTAGE), checked as the simulator checks it (mode, 3 finite numbers
-  in ``value``, ``sin_term`` and ``cos_term``, no subnormal values, |V| <= 10
-  V_nominal, also at the peak |V| + hypot(S, C)); a rejected command is
-  logged (throttled, naming the field) and the previous one stays in force.
-  The angle-locked terms go to the board in protocol version 2's
-  SET_VOLTAGES (the board applies V + S sin(theta) + C cos(theta) from its
-  angle sensor); a board that cannot apply them (protocol version 1, or no
-  capability bit 3) gets the plain voltages, with one warning per connection
-  and /diagnostics ``angle terms`` saying so.  The board clamps to its own
-  ``v_max`` (the host clamps alike and counts it in /diagnostics).  No valid
-  command for ``command_timeout_s``: 0 V, terms 0.
-- applies the command's angle stop (``stop_sense``, ``stop_motor``,
-  ``stop_angle``; :mod:`vibrobot_ros.control.angle_stop`) itself, since the
-  serial protocol carries no stop: a bad stop is rejected as the simulator
-  rejects it (naming the field; the previous command stays).  At each STATE
-  report the bridge compares the unwrapped angles it publishes on
-  /joint_states (sensed or estimated) with the stop, and also when a command
-  arrives (a stop already passed holds at once); once motor ``stop_motor``
-  has turned in the sense ``stop_sense`` to ``stop_angle`` or past it, the
-  board gets 0 V and no angle-locked terms on every motor, whatever the
-  commands say, for as long as they carry that same stop.  So the motors
-  stop within one report period of the board (``report_period_s``, plus the
-  host's reaction time) of the stop angle, not at the board's own PWM rate
-  as a board with the stop in its firmware would.  A command with another
-  stop, or none, releases it; so do the command timeout and a lost link.
-  /diagnostics ``angle stop``: none / armed / reached.
-- publishes ``/joint_states`` (``motor_d/e/f``: angle [rad, unwrapped], speed
+- subscribes ``board/motor_command`` (vibrobot_interfaces/MotorCommand,
+  VOLTAGE or OMEGA) and ``board/program`` (vibrobot_interfaces/StepProgram),
+  raw: decoded and checked with the shared helpers (fields, no subnormal
+  garbage, angle terms only in VOLTAGE mode) and held to the board's limits
+  (``board.voltage_limit``, ``board.speed_margin``); a refusal is logged
+  (throttled) and reported on ``board/status`` (event REJECTED), the node
+  runs on.  What passes goes to the board over the serial protocol of
+  ``docs/hardware_protocol.md`` (version 3: speeds, voltages, stop, programs
+  uploaded block by block and acknowledged).  A board of version 1-2 (or one
+  without angle sensing) is a voltage pass-through: OMEGA and programs are
+  refused with the reason, no control loop runs here.
+- publishes ``board/status`` (vibrobot_interfaces/BoardStatus, reliable,
+  keep last 100): the board's STATUS reports (stamped with board time); a
+  pass-through board's status made from its STATE reports; FAULT_LINK (state
+  FAULT) when the link fails, repeated while the bridge reconnects.
+- publishes ``joint_states`` (``motor_d/e/f``: angle [rad, unwrapped], speed
   [rad/s], torque [N m]; stamped with the time the board sampled them, on the
-  node's clock) for the newest STATE report of the board: sensed where
-  the board senses (its HELLO_ACK capabilities) and ``speed_source`` is
-  ``sensed``; otherwise estimated by the motor model of Eq. 11
-  (:class:`~vibrobot_ros.hardware.motor_bank.MotorBank`) under the voltages
-  the board reports as applied and the angle-locked terms the bridge sent.
-  Torque: k_T i from the sensed current, or Eq. 10 from the applied voltage
-  at the motor angle (angle-locked terms included) and the speed.
-  /diagnostics says which (``speed_source``: ``sensed`` / ``estimated``).
-- republishes ``/odom`` (nav_msgs/Odometry, ``odom`` -> ``base_link``) and
-  ``/tf`` from an external pose sensor on ``pose_topic`` (default
-  ``/pose_sensor/pose``), of type geometry_msgs/PoseStamped (the twist is
-  then the finite difference of successive poses, in base_link) or, with
-  ``pose_type:=Odometry``, nav_msgs/Odometry (pose and twist passed on).
-- publishes ``/diagnostics`` (status ``<node>: motor board``) at 1 Hz and at
-  each change of the backend state: state (unconfigured / inactive / active /
-  error), speed source, board id and protocol version, whether the
-  angle-locked terms are applied (``angle terms``), the angle stop
-  (``angle stop``, ``angle stop target``, ``angle stops reached``), frame counters
-  (received, sent, CRC and length errors, discarded bytes, malformed frames,
-  sequence gaps, the board's own rejected frames), errors.
+  node's clock) for every STATE report: sensed, or the Eq. 11 estimate for a
+  board that senses nothing (``speed_source``).
+- republishes an external pose sensor (``pose_topic``, default
+  ``pose_sensor/pose``, geometry_msgs/PoseStamped -- the twist is then the
+  finite difference of successive poses, in base_link -- or, with
+  ``pose_type:=Odometry``, nav_msgs/Odometry) as ``odom`` (``odom`` ->
+  ``base_link``) and ``/tf``.
+- publishes ``/diagnostics`` (``<node>: motor board``) at 1 Hz and at each
+  change of the link: link state, board id, protocol version, capabilities,
+  board kind (board loop / voltage pass-through), counters, refusals.
 
-The board is driven through :class:`~vibrobot_ros.hardware.serial_backend.
-SerialBackend` (life cycle of ros2_control's SystemInterface).  A thread owns
-it: it reads reports (waiting at most 2 ms), checks the angle stop at the
-newest report's angles, writes the newest command (0 V once the stop is
-reached; a HEARTBEAT every ``heartbeat_period_s`` when nothing changes) and
-publishes /joint_states.  When the port fails or the board falls silent for
-``link_timeout_s``, the backend goes to its error state (0 V + disable sent
-where the port still works, port closed), the node reports ERROR on
-/diagnostics and retries every ``reconnect_period_s``, opening ``port`` by its
-path again (a symlink to a new pty is followed); after a reconnection the
-motors stay at 0 V until a new command arrives.  On SIGINT / SIGTERM the
-node sends 0 V, deactivates (ENABLE 0) and closes the port before it exits
-(status 0; 2 for invalid parameters at start-up).
+The decisions are :class:`~vibrobot_ros.hardware.bridge.BridgeCore`'s; an
+I/O thread runs its cycle (reconnecting every ``reconnect_period_s``, the
+port opened by its path again).  On SIGINT / SIGTERM the node stops the
+board, disables it (ENABLE 0) and closes the port before it exits (status 0;
+2 for invalid parameters at start-up).
 """
 
 import math
@@ -82,98 +53,72 @@ import time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseStamped, TransformStamped
 from nav_msgs.msg import Odometry
-import numpy as np
 from rcl_interfaces.msg import IntegerRange, ParameterDescriptor, ParameterType
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from rclpy.time import Time
 from sensor_msgs.msg import JointState
 from tf2_msgs.msg import TFMessage
-from vibrobot_interfaces.msg import MotorCommand
+from vibrobot_interfaces.msg import BoardStatus, MotorCommand, StepProgram
 
+from .board_messages import decode_program, program_from_msg, status_to_msg
 from .common import (
-    command_limit_reason, declare_platform_parameters, decode_motor_command, DEFAULT_QOS,
-    double_descriptor,
-    MOTOR_NAMES, run_until_signal, validate_angle_stop, validate_angle_terms,
-    validate_motor_command,
+    check_board_update, check_platform_update, declare_board_parameters,
+    declare_platform_parameters, decode_motor_command, DEFAULT_QOS, double_descriptor,
+    MOTOR_NAMES, run_until_signal, seconds_of, STATUS_QOS, subnormal_reason, validate_angle_terms,
+    validate_motor_command, yaw_of,
 )
-from ..control.angle_stop import AngleStop, describe_stop
-from ..hardware.backend import BackendState
-from ..hardware.motor_bank import MotorBank
+from ..hardware.bridge import body_twist, BridgeCore, SPEED_SOURCES
 from ..hardware.serial_backend import SerialBackend
 
-__all__ = ['HardwareBridgeNode', 'POSE_TYPES', 'SPEED_SOURCES', 'main']
+__all__ = ['HardwareBridgeNode', 'POSE_TYPES', 'main']
 
-SPEED_SOURCES = ('sensed', 'model')
 POSE_TYPES = {'PoseStamped': PoseStamped, 'Odometry': Odometry}
-READ_WAIT_S = 0.002
 IDLE_WAIT_S = 0.02
 DIAGNOSTICS_PERIOD_S = 1.0
-WARN_THROTTLE_S = 1.0
-CONNECT_LOG_PERIOD_S = 10.0     # a connection error that persists is logged this often
-TOPIC_COMMAND = '/motors/voltage_command'
-#: Commands beyond MAX_VOLTAGE_FACTOR * V_nominal are rejected: the simulator's limit
-#: (``simulator.MAX_VOLTAGE_FACTOR``; not imported, which would load SciPy at start-up).
-MAX_VOLTAGE_FACTOR = 10.0
-
-
-def _quat_yaw(q):
-    return math.atan2(2.0 * (q.w * q.z + q.x * q.y), 1.0 - 2.0 * (q.y * q.y + q.z * q.z))
+_LEVELS = {'ok': DiagnosticStatus.OK, 'warn': DiagnosticStatus.WARN,
+           'error': DiagnosticStatus.ERROR}
 
 
 class HardwareBridgeNode(Node):
-    """ROS 2 adapter of the motor board (:class:`SerialBackend`)."""
+    """ROS 2 adapter of :class:`~vibrobot_ros.hardware.bridge.BridgeCore`."""
 
     def __init__(self, node_name='hardware_bridge', backend=None, **kwargs):
         super().__init__(node_name, **kwargs)
         self._params = declare_platform_parameters(self)
+        self._board_config = declare_board_parameters(self)
         self._declare_node_parameters()
         s = self._settings = self._read_settings()
         self._backend = backend or SerialBackend(
             s['port'], baud=s['baud'], heartbeat_period_s=s['heartbeat_period_s'],
             link_timeout_s=s['link_timeout_s'], report_period_s=s['report_period_s'],
-            watchdog_s=s['board_watchdog_s'], reconnect_period_s=s['reconnect_period_s'])
-        self._model = MotorBank(self._params)
-        self._lock = threading.Lock()
+            watchdog_s=self._board_config.command_timeout,
+            reconnect_period_s=s['reconnect_period_s'], ack_timeout_s=s['ack_timeout_s'])
+        self._core = BridgeCore(self._backend, self._params, self._board_config,
+                                s['speed_source'])
         self._stop = threading.Event()
-        self._command = np.zeros(3)
-        self._terms = (np.zeros(3), np.zeros(3))    # commanded sin_term, cos_term [V]
-        self._command_t = None          # monotonic time of the newest valid command
-        self._command_timeouts = 0
-        self._angle_stop = AngleStop()  # the angle stop of the command (lock held)
-        self._theta = None              # the newest angles published on /joint_states
-        self._stops_reached = 0
-        self._terms_warned = False      # the 'terms dropped' warning of this connection
-        self._rejected = 0
-        self._last_rejection = ''
-        self._rejected_poses = 0
-        self._warned = {}
-        self._report_t = None           # monotonic time of the previous report (model)
-        self._report_volts = np.zeros(3)
-        self._speed_source = 'estimated'
-        self._speed_reason = 'not connected'
-        self._watchdog_tripped = False
-        self._last_state = None
-        self._logged_error = ('', -math.inf)   # last connection error logged, and when
         self._prev_pose = None
 
-        self._joint_pub = self.create_publisher(JointState, '/joint_states', DEFAULT_QOS)
-        self._odom_pub = self.create_publisher(Odometry, '/odom', DEFAULT_QOS)
+        self._status_pub = self.create_publisher(BoardStatus, 'board/status', STATUS_QOS)
+        self._joint_pub = self.create_publisher(JointState, 'joint_states', DEFAULT_QOS)
+        self._odom_pub = self.create_publisher(Odometry, 'odom', DEFAULT_QOS)
         self._tf_pub = self.create_publisher(TFMessage, '/tf', DEFAULT_QOS)
         self._diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', DEFAULT_QOS)
-        # raw: bytes that do not decode are rejected here instead of stopping the node
+        # raw: bytes that do not decode are refused here instead of stopping the node
         self._command_sub = self.create_subscription(
-            MotorCommand, TOPIC_COMMAND, self._voltage_command_bytes, DEFAULT_QOS, raw=True)
-        pose_cls = POSE_TYPES[s['pose_type']]
+            MotorCommand, 'board/motor_command', self.motor_command_callback, DEFAULT_QOS,
+            raw=True)
+        self._program_sub = self.create_subscription(
+            StepProgram, 'board/program', self.program_callback, DEFAULT_QOS, raw=True)
         self._pose_sub = self.create_subscription(
-            pose_cls, s['pose_topic'], self.pose_callback, DEFAULT_QOS)
+            POSE_TYPES[s['pose_type']], s['pose_topic'], self.pose_callback, DEFAULT_QOS)
         self.add_on_set_parameters_callback(self._on_set_parameters)
+        self.add_post_set_parameters_callback(self._post_set_parameters)
         self._diag_timer = self.create_timer(DIAGNOSTICS_PERIOD_S, self.publish_diagnostics)
-        self._joints = JointState()
-        self._joints.name = list(MOTOR_NAMES)
+        self._joints = JointState(name=list(MOTOR_NAMES))
         self.get_logger().info(
-            f"motor board on {s['port']} at {s['baud']} baud; speed_source "
-            f"{s['speed_source']!r}; pose from {s['pose_topic']} ({s['pose_type']})")
+            f"motor board on {s['port']}; speed_source {s['speed_source']!r}; pose from "
+            f"{s['pose_topic']} ({s['pose_type']})")
         self._thread = threading.Thread(target=self._run, name='hardware-bridge-io',
                                         daemon=True)
         self._thread.start()
@@ -186,39 +131,32 @@ class HardwareBridgeNode(Node):
                 additional_constraints=('one of: ' + ', '.join(choices)) if choices else '')
         self.declare_parameter('port', *text(
             "serial device of the motor board, e.g. /dev/ttyACM0 or the board emulator's "
-            'pty / --link path (read at start-up; reopened by path on reconnection)',
+            '--link path (read at start-up; reopened by path on reconnection)',
             '/dev/ttyACM0'))
         self.declare_parameter('baud', 460800, ParameterDescriptor(
-            description='baud rate [bit/s] (8N1; a pty or USB CDC port ignores it; 460800 '
-                        'carries the 500 Hz STATE reports with margin) (read at start-up)',
-            type=ParameterType.PARAMETER_INTEGER, read_only=True,
+            description='baud rate [bit/s] (8N1; a pty or USB CDC port ignores it) (read at '
+                        'start-up)', type=ParameterType.PARAMETER_INTEGER, read_only=True,
             integer_range=[IntegerRange(from_value=1200, to_value=12000000, step=0)]))
-        self.declare_parameter('heartbeat_period_s', 0.05, double_descriptor(
-            'a HEARTBEAT goes out when no other frame was sent for this long [s]; must be '
-            'below half of board_watchdog_s (read at start-up)', 0.001, 1.0, read_only=True))
-        self.declare_parameter('board_watchdog_s', 0.2, double_descriptor(
-            'board watchdog requested in HELLO [s]: the board applies 0 V when no frame '
-            'arrives for this long (the board may clamp it) (read at start-up)', 0.02, 5.0,
-            read_only=True))
-        self.declare_parameter('report_period_s', 0.002, double_descriptor(
-            'STATE report period requested in HELLO [s] (/joint_states rate) (read at '
-            'start-up)', 0.0005, 0.06, read_only=True))
-        self.declare_parameter('link_timeout_s', 0.25, double_descriptor(
-            'no valid frame from the board for this long is a link error [s] (read at '
-            'start-up)', 0.01, 10.0, read_only=True))
-        self.declare_parameter('reconnect_period_s', 1.0, double_descriptor(
-            'in the error state, try to reconnect this often [s] (read at start-up)',
-            0.05, 60.0, read_only=True))
-        self.declare_parameter('command_timeout_s', 0.5, double_descriptor(
-            'watchdog [s]: with no valid command for this long all motors get 0 V; 0 = off',
-            0.0, 1e9))
+        for name, default, low, high, what in (
+                ('heartbeat_period_s', 0.05, 0.001, 1.0, 'a HEARTBEAT keeps the link alive '
+                 'when nothing else was sent for this long [s]'),
+                ('report_period_s', 0.005, 0.0005, 0.06, 'STATE report period requested in '
+                 'HELLO [s] (the joint_states rate)'),
+                ('link_timeout_s', 0.25, 0.01, 10.0, 'no valid frame from the board for this '
+                 'long is a link error [s]'),
+                ('reconnect_period_s', 1.0, 0.05, 60.0, 'in the error state, try to '
+                 'reconnect this often [s]'),
+                ('ack_timeout_s', 0.5, 0.01, 10.0, 'a frame the board acknowledges (STOP, '
+                 'program frames) is resent after this long without its ACK [s]')):
+            self.declare_parameter(name, default, double_descriptor(
+                f'{what} (read at start-up)', low, high, read_only=True))
         self.declare_parameter('speed_source', *text(
             "joint speeds and angles: sensed (the board's, where it senses them; else the "
-            'Eq. 11 estimate) or model (always the Eq. 11 estimate from the applied '
-            'voltages) (read at start-up)', 'sensed', SPEED_SOURCES))
+            'Eq. 11 estimate) or model (always the estimate) (read at start-up)', 'sensed',
+            SPEED_SOURCES))
         self.declare_parameter('pose_topic', *text(
-            'topic of the external pose sensor, republished as /odom and /tf (read at '
-            'start-up)', '/pose_sensor/pose'))
+            'topic of the external pose sensor, republished as odom and /tf (read at '
+            'start-up)', 'pose_sensor/pose'))
         self.declare_parameter('pose_type', *text(
             'message type on pose_topic (read at start-up)', 'PoseStamped', POSE_TYPES))
         self.declare_parameter('publish_tf', True, ParameterDescriptor(
@@ -226,418 +164,181 @@ class HardwareBridgeNode(Node):
             type=ParameterType.PARAMETER_BOOL, read_only=True))
 
     def _read_settings(self):
-        names = ('port', 'baud', 'heartbeat_period_s', 'board_watchdog_s', 'report_period_s',
-                 'link_timeout_s', 'reconnect_period_s', 'command_timeout_s', 'speed_source',
-                 'pose_topic', 'pose_type', 'publish_tf')
+        names = ('port', 'baud', 'heartbeat_period_s', 'report_period_s', 'link_timeout_s',
+                 'reconnect_period_s', 'ack_timeout_s', 'speed_source', 'pose_topic',
+                 'pose_type', 'publish_tf')
         s = {name: self.get_parameter(name).value for name in names}
         if not s['port']:
             raise ValueError("parameter 'port' must name a serial device")
-        if s['speed_source'] not in SPEED_SOURCES:
-            raise ValueError(f"parameter 'speed_source' = {s['speed_source']!r} is not one of "
-                             f'{", ".join(SPEED_SOURCES)}')
-        if s['pose_type'] not in POSE_TYPES:
-            raise ValueError(f"parameter 'pose_type' = {s['pose_type']!r} is not one of "
-                             f'{", ".join(POSE_TYPES)}')
-        if not s['heartbeat_period_s'] < 0.5 * s['board_watchdog_s']:
+        for name, choices in (('speed_source', SPEED_SOURCES), ('pose_type', POSE_TYPES)):
+            if s[name] not in choices:
+                raise ValueError(f'parameter {name!r} = {s[name]!r} is not one of '
+                                 f'{", ".join(choices)}')
+        timeout = self._board_config.command_timeout
+        if timeout > 0 and not s['heartbeat_period_s'] < 0.5 * timeout:
             raise ValueError(
                 f"parameter 'heartbeat_period_s' = {s['heartbeat_period_s']:g} s must be below "
-                f"half of board_watchdog_s = {s['board_watchdog_s']:g} s")
-        for name in ('heartbeat_period_s', 'board_watchdog_s', 'report_period_s',
-                     'link_timeout_s', 'reconnect_period_s', 'command_timeout_s'):
-            if not math.isfinite(s[name]):
-                raise ValueError(f'parameter {name!r} must be finite')
+                f'half of board.command_timeout = {timeout:g} s (a pass-through board takes '
+                'it as its link watchdog)')
         return s
 
     def _on_set_parameters(self, parameters):
-        """Refuse non-finite values; apply a new command_timeout_s."""
-        for p in parameters:
-            if isinstance(p.value, float) and not math.isfinite(p.value):
-                return SetParametersResult(successful=False,
-                                           reason=f'parameter {p.name!r} must be finite')
-        for p in parameters:
-            if p.name == 'command_timeout_s':
-                self._settings = dict(self._settings, command_timeout_s=float(p.value))
-        return SetParametersResult(successful=True)
+        """Validate only: platform and board values as the core checks them."""
+        ok, reason, _ = check_platform_update(self._params, parameters)
+        if ok:
+            ok, reason, _ = check_board_update(self, parameters)
+        return SetParametersResult(successful=ok, reason=reason)
 
-    # -- warnings ------------------------------------------------------------------------
-    def _warn(self, kind, text):
-        now = time.monotonic()
-        last, suppressed = self._warned.get(kind, (-math.inf, 0))
-        if now - last < WARN_THROTTLE_S:
-            self._warned[kind] = (last, suppressed + 1)
-            return
-        more = f' ({suppressed} more like this suppressed)' if suppressed else ''
-        self.get_logger().warning(text + more)
-        self._warned[kind] = (now, 0)
+    def _post_set_parameters(self, parameters):
+        """Apply: the limits at once; a new board.command_timeout at the next connection."""
+        _, _, params = check_platform_update(self._params, parameters)
+        _, _, config = check_board_update(self, parameters)
+        self._params = params or self._params
+        self._board_config = config or self._board_config
+        self._core.set_limits(self._params, self._board_config)
+        if hasattr(self._backend, 'watchdog_s'):
+            self._backend.watchdog_s = self._board_config.command_timeout
 
-    # -- callbacks (executor thread) -------------------------------------------------------
-    def _voltage_command_bytes(self, data):
+    # -- callbacks (executor thread) ---------------------------------------------------
+    def _refuse(self, what, reason):
+        text = self._core.refuse(what, reason)
+        self.get_logger().warning(f'refused {text}', throttle_duration_sec=1.0)
+
+    def motor_command_callback(self, data):
+        """Check a MotorCommand (raw bytes) and queue it for the board."""
         msg, reason = decode_motor_command(data)
-        if msg is None:
-            with self._lock:
-                self._rejected += 1
-                self._last_rejection = reason
-            self._warn('decode', f'rejected MotorCommand on {TOPIC_COMMAND}: {reason}')
-            return
-        self.voltage_command_callback(msg)
+        if msg is not None:
+            ok, reason, values = validate_motor_command(msg)
+            if ok:
+                ok, reason, sin_term, cos_term = validate_angle_terms(msg)
+            if ok:
+                reason = subnormal_reason((('value', values), ('sin_term', sin_term),
+                                           ('cos_term', cos_term)))
+        if reason:
+            return self._refuse('MotorCommand on board/motor_command', reason)
+        mode = 'voltage' if msg.mode == MotorCommand.VOLTAGE else 'omega'
+        reason = self._core.submit_command(mode, values, sin_term, cos_term)
+        if reason:
+            self.get_logger().warning(f'refused {reason}', throttle_duration_sec=1.0)
 
-    def voltage_command_callback(self, msg):
-        """Validate a MotorCommand (as the simulator does) and make it the board's command."""
-        ok, reason, values = validate_motor_command(msg, expected_mode=MotorCommand.VOLTAGE)
-        if ok:
-            ok, reason, sin_term, cos_term = validate_angle_terms(msg)
-        if ok:
-            ok, reason, stop = validate_angle_stop(msg)
-        if ok:
-            reason = command_limit_reason(values, sin_term, cos_term, MAX_VOLTAGE_FACTOR
-                                          * self._params.motor.V_nominal, 'V')
-            ok = not reason
-        if not ok:
-            with self._lock:
-                self._rejected += 1
-                self._last_rejection = reason
-            field = reason.split("'")[1] if reason.count("'") >= 2 else reason
-            self._warn('field:' + field, f'rejected MotorCommand on {TOPIC_COMMAND}: {reason}')
-            return
-        with self._lock:
-            self._command = values
-            self._terms = (sin_term, cos_term)
-            self._command_t = time.monotonic()
-            # the same stop keeps its state; another one is armed afresh and checked at
-            # once against the newest angles (a stop already passed holds now)
-            self._angle_stop.set(stop)
-            self._check_stop()
+    def program_callback(self, data):
+        """Check a StepProgram (raw bytes) and queue it for the board."""
+        msg, reason = decode_program(data)
+        if msg is not None:
+            program, append, reason = program_from_msg(msg)
+        if reason:
+            return self._refuse('StepProgram on board/program', reason)
+        reason = self._core.submit_program(program, append)
+        if reason:
+            self.get_logger().warning(f'refused {reason}', throttle_duration_sec=1.0)
 
     def pose_callback(self, msg):
-        """Republish an external pose (PoseStamped or Odometry) as /odom and /tf."""
-        if isinstance(msg, Odometry):
-            pose, twist_in = msg.pose.pose, msg.twist
-        else:
-            pose, twist_in = msg.pose, None
+        """Republish an external pose (PoseStamped or Odometry) as odom and /tf."""
+        odometry = isinstance(msg, Odometry)
+        pose = msg.pose.pose if odometry else msg.pose
         p, q = pose.position, pose.orientation
-        values = [p.x, p.y, p.z, q.x, q.y, q.z, q.w]
         norm = math.sqrt(q.x ** 2 + q.y ** 2 + q.z ** 2 + q.w ** 2)
-        if not all(math.isfinite(v) for v in values) or not 0.5 < norm < 1.5:
-            self._rejected_poses += 1
-            self._warn('pose', f'rejected pose on {self._settings["pose_topic"]}: position '
-                               'and orientation must be finite, the quaternion of unit norm')
+        if not all(math.isfinite(v) for v in (p.x, p.y, p.z, q.x, q.y, q.z, q.w)) or \
+                not 0.5 < norm < 1.5:
+            self._refuse_pose()
             return
         stamp = msg.header.stamp
         if stamp.sec == 0 and stamp.nanosec == 0:
             stamp = self.get_clock().now().to_msg()
-        t = stamp.sec + 1e-9 * stamp.nanosec
-        odom = Odometry()
-        odom.header.stamp = stamp
-        odom.header.frame_id = 'odom'
-        odom.child_frame_id = 'base_link'
+        t, yaw = seconds_of(stamp), yaw_of(q)
+        odom = Odometry(child_frame_id='base_link')
+        odom.header.stamp, odom.header.frame_id = stamp, 'odom'
         odom.pose.pose = pose
-        yaw = _quat_yaw(q)
-        if twist_in is not None:
-            odom.pose.covariance = msg.pose.covariance
-            odom.twist = twist_in
-        elif self._prev_pose is not None and t > self._prev_pose[0]:
-            t0, x0, y0, yaw0 = self._prev_pose
-            dt = t - t0
-            vx, vy = (p.x - x0) / dt, (p.y - y0) / dt
-            c, s = math.cos(yaw), math.sin(yaw)
-            odom.twist.twist.linear.x = c * vx + s * vy       # into base_link
-            odom.twist.twist.linear.y = -s * vx + c * vy
-            odom.twist.twist.angular.z = math.remainder(yaw - yaw0, 2.0 * math.pi) / dt
-        self._prev_pose = (t, p.x, p.y, yaw)
+        pose_now = (t, p.x, p.y, yaw)
+        if odometry:
+            odom.pose.covariance, odom.twist = msg.pose.covariance, msg.twist
+        else:
+            twist = body_twist(self._prev_pose, pose_now)
+            if twist is not None:
+                out = odom.twist.twist
+                out.linear.x, out.linear.y, out.angular.z = twist
+        self._prev_pose = pose_now
         self._odom_pub.publish(odom)
         if self._settings['publish_tf']:
-            tf = TransformStamped()
-            tf.header = odom.header
-            tf.child_frame_id = 'base_link'
+            tf = TransformStamped(header=odom.header, child_frame_id='base_link')
             tf.transform.translation.x, tf.transform.translation.y = p.x, p.y
             tf.transform.translation.z = p.z
             tf.transform.rotation = q
             self._tf_pub.publish(TFMessage(transforms=[tf]))
 
-    # -- the I/O loop (its own thread) --------------------------------------------------------
-    def _clear_command(self):
-        """Forget the command: 0 V, no angle-locked terms, no angle stop (lock held)."""
-        self._command = np.zeros(3)
-        self._terms = (np.zeros(3), np.zeros(3))
-        self._command_t = None
-        self._angle_stop.clear()
+    def _refuse_pose(self):
+        self.get_logger().warning(
+            f'refused a pose on {self._settings["pose_topic"]}: position and orientation '
+            'must be finite, the quaternion of unit norm', throttle_duration_sec=1.0)
 
-    def _check_stop(self):
-        """Latch the angle stop if the newest angles reached it (call with the lock held)."""
-        stop = self._angle_stop
-        if stop.armed and self._theta is not None and stop.update(self._theta):
-            self._stops_reached += 1
-            sense, motor, angle = stop.spec
-            self.get_logger().debug(
-                f'angle stop reached: motor {"DEF"[motor]} at {self._theta[motor]:.4f} rad, '
-                f'stop {angle:.4f} rad: all motors 0 V')
-
-    def _stop_at(self, theta):
-        """Take the angles of a report (as published) and check the angle stop against them."""
-        with self._lock:
-            self._theta = theta
-            self._check_stop()
-
-    def _current_command(self):
-        """
-        Return ``(volts, sin_term, cos_term)`` to apply now.
-
-        All 0 before the first command, after command_timeout_s without one and
-        while the command's angle stop holds (reached).
-        """
-        timeout = self._settings['command_timeout_s']
-        with self._lock:
-            if self._command_t is None:
-                return np.zeros(3), np.zeros(3), np.zeros(3)
-            if timeout > 0 and time.monotonic() - self._command_t >= timeout:
-                self._clear_command()
-                self._command_timeouts += 1
-                self.get_logger().warning(
-                    f'no valid command on {TOPIC_COMMAND} for {timeout:g} s: all motors 0 V')
-                return np.zeros(3), np.zeros(3), np.zeros(3)
-            if self._angle_stop.latched:
-                return np.zeros(3), np.zeros(3), np.zeros(3)
-            return self._command, self._terms[0], self._terms[1]
-
-    def _angle_terms_status(self):
-        """Return (supported, text) for the board's handling of the angle-locked terms."""
-        info = self._backend.info
-        if info.angle_terms:
-            return True, 'applied'
-        if info.protocol_version < 2:
-            why = f'protocol v{info.protocol_version}'
-        elif not info.position_sensing:
-            why = 'no angle sensing'
-        else:
-            why = 'no capability bit 3'
-        return False, f'not supported by the board ({why})'
-
-    def _write(self, b):
-        """Send the current command; warn once per connection if its terms are dropped."""
-        volts, sin_term, cos_term = self._current_command()
-        if not self._terms_warned and (np.any(sin_term != 0.0) or np.any(cos_term != 0.0)):
-            supported, text = self._angle_terms_status()
-            if not supported:
-                self._terms_warned = True
-                self.get_logger().warning(
-                    f'angle-locked voltage terms (sin_term, cos_term) on {TOPIC_COMMAND} '
-                    f'dropped: {text}, board {b.info.board_id!r}; it gets the plain voltages')
-        b.write(volts, sin_term, cos_term)
-
-    def _on_connected(self):
-        b = self._backend
-        info = b.info
-        with self._lock:
-            self._clear_command()           # a command from before the outage is stale
-            self._theta = None              # the new board's angles start afresh
-        self._terms_warned = False
-        self._model.reset()
-        self._report_t = None
-        if self._settings['speed_source'] == 'model':
-            self._speed_source, self._speed_reason = 'estimated', 'speed_source is model'
-        elif info.speed_sensing:
-            self._speed_source, self._speed_reason = 'sensed', 'the board senses speeds'
-        else:
-            self._speed_source = 'estimated'
-            self._speed_reason = 'the board senses no speeds: Eq. 11 estimate'
-            self.get_logger().warning(f'board {info.board_id} senses no speeds: /joint_states '
-                                      'carries the Eq. 11 estimate')
-        self.get_logger().info(
-            f'connected to board {info.board_id!r} on {b.port}: protocol version '
-            f'{info.protocol_version}, reports every {info.report_period_s * 1e3:g} ms, board '
-            f'watchdog {info.watchdog_s * 1e3:g} ms, v_max {info.v_max:g} V, speeds '
-            f'{self._speed_source}, angle-locked voltage terms '
-            f'{self._angle_terms_status()[1]}')
-
+    # -- the I/O thread ----------------------------------------------------------------
     def _run(self):
-        b = self._backend
+        log = self.get_logger()
         while not self._stop.is_set():
             try:
-                self._cycle(b)
+                out = self._core.cycle()
             except Exception as exc:  # noqa: BLE001 -- keep the node up, report it
                 if self._stop.is_set() or not self.context.ok():
                     break
-                b.on_error(f'internal error: {exc!r}')
-                self.get_logger().error(f'bridge loop failed: {exc!r}')
+                self._backend.on_error(f'internal error: {exc!r}')
+                log.error(f'bridge loop failed: {exc!r}')
                 self._stop.wait(IDLE_WAIT_S)
+                continue
+            for level, text in out.logs:
+                # one call site per severity: rclpy's logger holds a site to one severity
+                if level == 'error':
+                    log.error(text)
+                elif level == 'warn':
+                    log.warning(text)
+                else:
+                    log.info(text)
+            self._publish(out)
+            if not out.connected:
+                self._stop.wait(IDLE_WAIT_S)
+        self._backend.shutdown()
+
+    def _publish(self, out):
         try:
-            if b.state is BackendState.ACTIVE:
-                b.write((0.0, 0.0, 0.0))
-            b.shutdown()
-        except Exception:  # noqa: BLE001 -- best effort on the way out
-            pass
+            for status in out.statuses:
+                self._status_pub.publish(status_to_msg(status))
+            joints = self._joints
+            for stamp, theta, omega, effort, _ in out.joints:
+                # the board's sampling time (host monotonic clock) on the node's clock
+                now_ns = self.get_clock().now().nanoseconds
+                joints.header.stamp = Time(nanoseconds=now_ns - int(round(
+                    (time.monotonic() - stamp) * 1e9))).to_msg()
+                joints.position, joints.velocity = theta.tolist(), omega.tolist()
+                joints.effort = effort.tolist()
+                self._joint_pub.publish(joints)
+            if out.state_changed:
+                self.publish_diagnostics()
+        except Exception:  # noqa: BLE001 -- the context went down under us
+            if not self._stop.is_set():
+                raise
 
-    def _cycle(self, b):
-        if b.state is not BackendState.ACTIVE:
-            if b.reconnect():
-                self._on_connected()
-                self._logged_error = ('', -math.inf)
-            elif b.state is BackendState.ERROR:
-                text, when = self._logged_error
-                if b.last_error != text or time.monotonic() - when >= CONNECT_LOG_PERIOD_S:
-                    self.get_logger().warning(
-                        f'cannot connect to the motor board: {b.last_error}; retrying every '
-                        f'{b.reconnect_period_s:g} s')
-                    self._logged_error = (b.last_error, time.monotonic())
-            self._state_changed(b)
-            if b.state is not BackendState.ACTIVE:
-                self._stop.wait(IDLE_WAIT_S)
-                return
-        ok, states = b.read(READ_WAIT_S)
-        if states is not None:
-            # the angles /joint_states will carry; an angle stop they reach holds 0 V from
-            # the write that follows
-            estimate = self._estimate(states)
-            self._stop_at(estimate[0])
-        if b.state is BackendState.ACTIVE:
-            self._write(b)
-        if b.state is not BackendState.ACTIVE:
-            self._lost(b)
-            return
-        if states is not None:
-            self._publish_joints(states, *estimate)
-
-    def _lost(self, b):
-        with self._lock:
-            self._clear_command()
-            self._theta = None
-        self._logged_error = (b.last_error, time.monotonic())
-        self.get_logger().error(
-            f'motor board link failed: {b.last_error}; motors commanded 0 V, reconnecting '
-            f'every {b.reconnect_period_s:g} s')
-        self._state_changed(b)
-
-    def _state_changed(self, b):
-        if b.state is not self._last_state:
-            self._last_state = b.state
-            self.publish_diagnostics()
-
-    def _estimate(self, st):
-        """
-        Return ``(theta, omega, sensed)``: the angles and speeds of a report, as published.
-
-        Sensed (the board's) where the board senses them and speed_source says so,
-        otherwise the Eq. 11 model's, which integrates the previous report's
-        voltages up to this report.
-        """
-        if self._report_t is not None:
-            self._model.advance(max(st.stamp - self._report_t, 0.0))
-        self._report_t = st.stamp
-        sensed = self._speed_source == 'sensed' and st.velocities is not None
-        if sensed:
-            omega = np.array(st.velocities, dtype=float)
-            theta = (np.array(st.positions, dtype=float) if st.positions is not None
-                     else self._model.theta.copy())
-        else:
-            omega, theta = self._model.omega.copy(), self._model.theta.copy()
-        return theta, omega, sensed
-
-    def _publish_joints(self, st, theta, omega, sensed):
-        m = self._params.motor
-        volts = np.array(st.voltages)
-        # the angle-locked terms the board was given (STATE carries the mean part V only)
-        if st.enabled and not st.watchdog_tripped:
-            sin_term, cos_term = (np.array(t, dtype=float) for t in getattr(
-                self._backend, 'sent_terms', ((0.0, 0.0, 0.0), (0.0, 0.0, 0.0))))
-        else:
-            sin_term, cos_term = np.zeros(3), np.zeros(3)
-        # the model holds this report's voltages until the next report
-        self._model.set_voltages(volts, sin_term, cos_term)
-        self._watchdog_tripped = st.watchdog_tripped
-        if sensed and st.currents is not None:
-            effort = m.k_T * np.array(st.currents)
-        else:       # Eq. 10 at the voltage applied at the motor angle
-            applied = volts + sin_term * np.sin(theta) + cos_term * np.cos(theta)
-            effort = m.k_T * (applied - m.k_T * omega) / m.R
-        joints = self._joints
-        # the board's sampling time (host monotonic clock) on the node's clock
-        now_ns = self.get_clock().now().nanoseconds
-        joints.header.stamp = Time(
-            nanoseconds=now_ns - int(round((time.monotonic() - st.stamp) * 1e9))).to_msg()
-        joints.position = theta.tolist()
-        joints.velocity = omega.tolist()
-        joints.effort = effort.tolist()
-        self._joint_pub.publish(joints)
-
-    # -- diagnostics --------------------------------------------------------------------------
-    def diagnostics(self):
-        """Return the current status as a DiagnosticArray."""
-        b = self._backend
-        state = b.state
-        with self._lock:
-            if self._command_t is not None:
-                command, (sin_term, cos_term) = self._command, self._terms
-            else:
-                command, sin_term, cos_term = np.zeros(3), np.zeros(3), np.zeros(3)
-            rejected, last_rejection = self._rejected, self._last_rejection
-            timeouts = self._command_timeouts
-            stop_spec, stop_latched = self._angle_stop.spec, self._angle_stop.latched
-            stops_reached = self._stops_reached
-        active = state is BackendState.ACTIVE
-        if state is BackendState.ERROR:
-            level, text = DiagnosticStatus.ERROR, f'error: {b.last_error}; motors 0 V'
-        elif not active:
-            level, text = DiagnosticStatus.WARN, f'{state.value}: connecting to {b.port}'
-        elif self._watchdog_tripped:
-            level, text = DiagnosticStatus.WARN, 'board watchdog holds the motors at 0 V'
-        else:
-            level, text = DiagnosticStatus.OK, f'active; speeds {self._speed_source}'
-            if stop_latched:
-                text += '; angle stop reached: motors 0 V'
-        applied = b.latest.voltages if (active and b.latest is not None) else (0.0,) * 3
-        values = {
-            'state': state.value,
-            'port': b.port,
-            'board': b.info.board_id,
-            'protocol_version': str(b.info.protocol_version),
-            'speed_source': self._speed_source if active else 'none',
-            'speed_source_reason': self._speed_reason,
-            'commanded voltages [V]': ', '.join(f'{v:.4f}' for v in
-                                                (command if active else np.zeros(3))),
-            'applied voltages [V]': ', '.join(f'{v:.4f}' for v in applied),
-            'commanded sin_term [V]': ', '.join(f'{v:.4f}' for v in
-                                                (sin_term if active else np.zeros(3))),
-            'commanded cos_term [V]': ', '.join(f'{v:.4f}' for v in
-                                                (cos_term if active else np.zeros(3))),
-            'angle terms': self._angle_terms_status()[1] if active else 'none (not connected)',
-            'angle stop': ('none' if stop_spec is None
-                           else 'reached' if stop_latched else 'armed'),
-            'angle stop target': describe_stop(stop_spec),
-            'angle stops reached': str(stops_reached),
-            'board watchdog tripped': 'yes' if self._watchdog_tripped and active else 'no',
-            'connections': str(b.configurations),
-            'link errors': str(b.errors),
-            'last error': b.last_error,
-            'last board error': b.last_board_error,
-            'rejected commands': str(rejected),
-            'last rejection': last_rejection,
-            'command timeouts': str(timeouts),
-            'rejected poses': str(self._rejected_poses),
-        }
-        values.update({k: str(v) for k, v in b.frame_counters.items()})
+    # -- diagnostics -------------------------------------------------------------------
+    def publish_diagnostics(self):
+        """Publish the link's status (1 Hz and at each change of the link)."""
+        level, text, values = self._core.diagnostics()
         status = DiagnosticStatus(
-            level=level, name=f'{self.get_name()}: motor board', message=text,
-            hardware_id=b.info.board_id or b.port,
+            level=_LEVELS[level], name=f'{self.get_name()}: motor board', message=text,
+            hardware_id=self._backend.info.board_id or self._backend.port,
             values=[KeyValue(key=k, value=v) for k, v in values.items()])
         msg = DiagnosticArray(status=[status])
         msg.header.stamp = self.get_clock().now().to_msg()
-        return msg
-
-    def publish_diagnostics(self):
-        """Publish the status report (1 Hz and at each backend state change)."""
         try:
-            self._diag_pub.publish(self.diagnostics())
+            self._diag_pub.publish(msg)
         except Exception:  # noqa: BLE001 -- context shut down under us
             pass
 
-    # -- life cycle -------------------------------------------------------------------------
+    # -- life cycle --------------------------------------------------------------------
     @property
-    def backend(self):
-        """The :class:`SerialBackend` (owned by the I/O thread)."""
-        return self._backend
+    def core(self):
+        """The :class:`BridgeCore` (for tests in the same process)."""
+        return self._core
 
     def shutdown_board(self, timeout=5.0):
-        """Stop the I/O thread, which sends 0 V, deactivates and closes the port."""
+        """Stop the I/O thread, which stops the board, disables it and closes the port."""
         self._stop.set()
         thread = self._thread
         if thread.is_alive() and thread is not threading.current_thread():
@@ -651,18 +352,11 @@ class HardwareBridgeNode(Node):
 
 def _stop_bridge(node):
     node.shutdown_board()
-    node.get_logger().info('motors 0 V, board deactivated, port closed')
+    node.get_logger().info('board stopped and disabled, port closed')
 
 
 def main(args=None):
-    """
-    Run the hardware bridge until SIGINT/SIGTERM; return the exit status.
-
-    As in the driver (:func:`~.common.run_until_signal`): the signal ends the spin
-    loop, the I/O thread sends 0 V and deactivates the board (ENABLE 0), the port
-    is closed and rclpy shuts down.  Exit status 0, or 2 for invalid parameters at
-    start-up.
-    """
+    """Run the hardware bridge until SIGINT/SIGTERM; return the exit status (2: bad params)."""
     return run_until_signal(HardwareBridgeNode, 'hardware_bridge', on_stop=_stop_bridge,
                             args=args)
 

@@ -46,7 +46,6 @@ import numpy as np
 from rcl_interfaces.msg import IntegerRange, ParameterDescriptor, ParameterType
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_srvs.srv import SetBool
@@ -58,7 +57,7 @@ from .board_messages import decode_program, program_from_msg, status_to_msg
 from .common import (
     check_board_update, check_platform_update, declare_board_parameters,
     declare_platform_parameters, decode_motor_command, DEFAULT_QOS, double_descriptor,
-    MOTOR_NAMES, run_until_signal, stamp_from_seconds, subnormal_reason,
+    MOTOR_NAMES, run_until_signal, stamp_from_seconds, STATUS_QOS, subnormal_reason,
     validate_angle_terms, validate_motor_command,
 )
 from ..board.limits import MOTORS
@@ -70,10 +69,6 @@ __all__ = ['MOTOR_MODELS', 'SimulatorNode', 'main']
 
 #: Values of ``motor_model``: what the simulated board drives.
 MOTOR_MODELS = ('dc', 'ideal')
-#: QoS of board/status: every event must reach the host.
-STATUS_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
-                        reliability=ReliabilityPolicy.RELIABLE,
-                        durability=DurabilityPolicy.VOLATILE)
 #: LegForces.state for each motion state of the core.
 STATE_CODES = {
     'stuck': LegForces.STATE_STUCK, 'sliding': LegForces.STATE_SLIDING,
