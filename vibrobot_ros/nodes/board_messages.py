@@ -92,7 +92,7 @@ def decode_program(data):
     _, _, StepProgram = _message_types()
     try:
         msg = deserialize_message(data, StepProgram)
-    except RuntimeError:
+    except Exception:  # noqa: BLE001 -- RMWError, TypeError (seen), ...: refused, never raised
         return None, f'{len(data)} bytes do not decode as a StepProgram'
     extra = len(data) - len(serialize_message(msg))
     if extra >= 8:

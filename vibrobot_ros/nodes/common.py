@@ -313,7 +313,8 @@ def decode_motor_command(data):
     from vibrobot_interfaces.msg import MotorCommand
     try:
         msg = deserialize_message(data, MotorCommand)
-    except RuntimeError:  # rclpy's RMWError or a field that does not convert
+    except Exception:  # noqa: BLE001 -- RMWError; TypeError seen ('Unable to convert
+        # function return value'): any bytes that do not decode are refused, never raised
         return None, (f"{len(data)} bytes do not decode; field 'value' (and 'sin_term', "
                       "'cos_term') must be float64[3] (3 entries, D, E, F)")
     extra = len(data) - len(serialize_message(msg))
