@@ -8,11 +8,19 @@ platform time.  The recording is read back with the ``mcap`` reader: every
 published topic is there, the message counts fit the rates, and the first and
 last /odom match the summary.  A second run is interrupted with SIGINT and
 must still leave a finalized, readable recording.
+
+Issue 17: bad input is refused before anything is created or started (a
+folder that holds files, a domain id Fast DDS cannot use, a negative timeout,
+a 1 km path); Ctrl-C during the start-up still leaves a readable bag, a
+summary with ``cancelled: true`` and no tracebacks in the node logs; a node
+that dies is named, the others are stopped, the status is 1; success needs
+every segment within the tolerances.
 """
 
 import json
 import math
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -26,7 +34,8 @@ from nav_msgs.msg import Odometry  # noqa: I100 -- ROS messages after rclpy
 from sensor_msgs.msg import JointState
 from vibrobot_interfaces.msg import LegForces
 
-from vibrobot_ros.cli.demo import DEMO_PUBLISH_RATE_HZ
+from vibrobot_ros.cli.demo import DEMO_PUBLISH_RATE_HZ, GOAL_TOLERANCE_M
+from vibrobot_ros.recording import reader
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 VIBROBOT = os.path.join(os.path.dirname(sys.executable), 'vibrobot')
@@ -62,6 +71,43 @@ def _steps(step, size):
     return math.ceil(size / step - 1e-9)
 
 
+def _processes_of(out):
+    """Pids of the live processes whose command line names the folder ``out``."""
+    pids = []
+    for entry in os.listdir('/proc'):
+        if not entry.isdigit() or int(entry) == os.getpid():
+            continue
+        try:
+            with open(f'/proc/{entry}/cmdline', 'rb') as f:
+                cmdline = f.read().replace(b'\0', b' ').decode(errors='replace')
+            with open(f'/proc/{entry}/stat') as f:
+                zombie = f.read().rsplit(')', 1)[1].split()[0] == 'Z'
+        except OSError:
+            continue
+        if str(out) in cmdline and not zombie:
+            pids.append((int(entry), cmdline))
+    return pids
+
+
+def _start_demo(ros_env, out, *args):
+    return subprocess.Popen([VIBROBOT, 'demo', '-o', str(out), *args], env=ros_env(),
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+
+
+def _read_until(proc, predicate, timeout=300):
+    lines = []
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        line = proc.stdout.readline()
+        if not line:
+            break
+        lines.append(line)
+        if predicate(line):
+            return lines
+    proc.kill()
+    pytest.fail('no such line: ' + ''.join(lines)[-3000:])
+
+
 @pytest.fixture(scope='module')
 def demo_run(ros_env, tmp_path_factory):
     out = tmp_path_factory.mktemp('demo') / 'run'
@@ -76,7 +122,16 @@ def test_demo_runs_the_path_and_prints_the_summary(demo_run):
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
     assert 'segment 1/2' in proc.stdout and 'real-time factor' in proc.stdout  # progress
     assert 'target' in proc.stdout and 'achieved' in proc.stdout              # the table
+    # progress says what the planner does and why the program has more revolutions
+    assert 'waiting for the first feedback' not in proc.stdout
+    assert 'program: ' in proc.stdout and 'synchronous start' in proc.stdout
+    assert 'speed margin 4 %' in proc.stdout
     summary = json.loads((out / 'summary.json').read_text())
+    assert summary['cancelled'] is False and summary['planner_success'] is True
+    assert summary['revolutions_total'] >= summary['steps_planned']
+    for seg in summary['segments']:
+        assert seg['within_tolerance'] is True and seg['end_error_m'] <= GOAL_TOLERANCE_M
+        assert set(seg['target_pose']) == {'x_m', 'y_m', 'psi_rad'}
     translate, rotate = summary['segments']
     for seg in (translate, rotate):
         assert set(seg) >= {'target', 'achieved', 'steps', 'step_size'}
@@ -97,8 +152,32 @@ def test_demo_runs_the_path_and_prints_the_summary(demo_run):
     assert set(summary['final_pose']) == {'x_m', 'y_m', 'psi_rad'}
     assert 'final pose' in proc.stdout and 'error' in proc.stdout
     assert summary['real_time_factor'] > 0.2
-    for name in ('odometry.png', 'leg_forces.png', 'motor_speeds.png'):
+    for name in ('odometry.png', 'leg_forces.png', 'motor_speeds.png', 'path_xy.png'):
         assert (out / 'plots' / name).stat().st_size > 10_000
+
+
+def test_demo_output_spells_micrometres_one_way(demo_run):
+    proc, out, _ = demo_run
+    text = proc.stdout + proc.stderr + (out / 'summary.json').read_text(encoding='utf-8')
+    assert 'µm' in text
+    assert not re.search(r'\d um\b', text), re.findall(r'.{40}\d um\b.{20}', text)
+
+
+def test_demo_plots_zoom_on_the_finest_step_and_fold_the_leg_forces(demo_run):
+    from PIL import Image
+    _, out, _ = demo_run
+    odometry = Image.open(out / 'plots' / 'odometry.png').text['Description']
+    # short path: block 1 the translation (0.7 um steps), block 2 the rotation
+    zoom = re.search(r'zoom x: block (\d+) \(translation\), (\d+) samples, (\d+) at rest',
+                     odometry)
+    assert zoom and zoom.group(1) == '1' and int(zoom.group(2)) >= 15, odometry
+    assert int(zoom.group(3)) >= 4          # the staircase of single steps
+    assert re.search(r'zoom psi: block 2 \(rotation\), (\d+) samples', odometry), odometry
+    legs = Image.open(out / 'plots' / 'leg_forces.png').text['Description']
+    folded = re.search(r'folded: block 1 \(translation\), (\d+) samples', legs)
+    assert folded and int(folded.group(1)) >= 40, legs
+    path_xy = Image.open(out / 'plots' / 'path_xy.png').text['Description']
+    assert 'planned: 2 waypoints' in path_xy
 
 
 def test_demo_recording_has_every_topic_at_its_rate(demo_run):
@@ -140,30 +219,131 @@ def test_demo_recording_has_every_topic_at_its_rate(demo_run):
 
 
 def test_demo_interrupted_leaves_a_finalized_recording(ros_env, tmp_path):
+    # Ctrl-C twice: the first cancels the path, the second (while it stops) skips the plots
     out = tmp_path / 'interrupted'
-    proc = subprocess.Popen([VIBROBOT, 'demo', '-o', str(out), '--path', PAPER_PATH],
-                            env=ros_env(), stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                            text=True)
+    proc = _start_demo(ros_env, out, '--path', PAPER_PATH)
     try:
-        lines = []
-        deadline = time.monotonic() + 300
-        while time.monotonic() < deadline:
-            line = proc.stdout.readline()
-            lines.append(line)
-            if line.startswith('segment 1/3') and 'revolutions 0/' not in line:
-                break
-        else:
-            pytest.fail('no progress: ' + ''.join(lines)[-3000:])
+        lines = _read_until(proc, lambda line: line.startswith('segment 1/3')
+                            and 'revolutions 0/' not in line)
+        proc.send_signal(signal.SIGINT)
+        time.sleep(0.3)
         proc.send_signal(signal.SIGINT)
         rest, _ = proc.communicate(timeout=120)
     finally:
         if proc.poll() is None:
             proc.kill()
     assert proc.returncode == 130, ''.join(lines) + rest
-    assert 'interrupted' in rest
+    assert 'interrupted' in rest and 'Traceback' not in rest
     topics, summary = _read(out / 'recording')
     assert summary is not None and '/odom' in topics and len(topics['/odom']) > 100
-    assert (out / 'summary.json').exists()
+    report = json.loads((out / 'summary.json').read_text())
+    assert report['cancelled'] is True and report['success'] is False
+    assert report['revolutions_done'] > 0 and report['final_pose'] is not None
+    assert not _processes_of(out)
+
+
+def test_demo_interrupted_during_start_up(ros_env, tmp_path):
+    # Ctrl-C while the nodes still import: a readable (empty) bag, a summary that says
+    # cancelled, no KeyboardInterrupt tracebacks in the node logs, no process left
+    out = tmp_path / 'early'
+    proc = _start_demo(ros_env, out, '--path', SHORT_PATH)
+    try:
+        lines = _read_until(proc, lambda line: line.startswith('starting the recorder'))
+        time.sleep(0.5)
+        proc.send_signal(signal.SIGINT)
+        rest, _ = proc.communicate(timeout=120)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 130, ''.join(lines) + rest
+    assert 'Traceback' not in rest
+    assert reader.read_metadata(out / 'recording') is not None
+    reader.topic_counts(out / 'recording')          # opens: a valid MCAP file
+    report = json.loads((out / 'summary.json').read_text())
+    assert report['cancelled'] is True and report['success'] is False
+    assert len(report['segments']) == 2
+    for log in (out / 'logs').iterdir():
+        assert 'Traceback' not in log.read_text(errors='replace'), log.name
+    assert not _processes_of(out)
+
+
+def test_demo_names_a_node_that_dies_and_stops_the_others(ros_env, tmp_path):
+    out = tmp_path / 'crash'
+    proc = _start_demo(ros_env, out, '--path', PAPER_PATH)
+    try:
+        _read_until(proc, lambda line: line.startswith('segment 1/3'))
+        (simulator,) = [pid for pid, cmd in _processes_of(out) if 'nodes.simulator' in cmd]
+        os.kill(simulator, signal.SIGKILL)
+        rest, _ = proc.communicate(timeout=120)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 1, rest
+    assert 'simulator was killed by SIGKILL' in rest and 'Traceback' not in rest
+    report = json.loads((out / 'summary.json').read_text())
+    assert report['success'] is False and 'simulator' in report['message']
+    assert not _processes_of(out)
+
+
+@pytest.mark.parametrize('case', ['non-empty', 'domain', 'timeout', 'long-path'])
+def test_demo_refuses_bad_input_before_starting_anything(ros_env, tmp_path, case):
+    out = tmp_path / 'out'
+    args = ['--path', SHORT_PATH]
+    if case == 'non-empty':
+        out.mkdir()
+        (out / 'summary.json').write_text('mine')
+        (out / 'logs').mkdir()
+    elif case == 'domain':
+        args += ['--domain-id', '240']
+    elif case == 'timeout':
+        args += ['--timeout', '-1']
+    else:
+        path = tmp_path / 'km.yaml'
+        path.write_text('segments:\n  - kind: translate\n    distance: 1000.0\n')
+        args = ['--path', str(path)]
+    proc = subprocess.run([VIBROBOT, 'demo', '-o', str(out), *args], env=ros_env(),
+                          capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 2, proc.stdout[-2000:] + proc.stderr[-2000:]
+    (line,) = proc.stderr.strip().splitlines()
+    needle = {'non-empty': 'not empty', 'domain': '0-232', 'timeout': '--timeout',
+              'long-path': '--max-path-length'}[case]
+    assert needle in line
+    if case == 'non-empty':        # untouched
+        assert sorted(os.listdir(out)) == ['logs', 'summary.json']
+        assert (out / 'summary.json').read_text() == 'mine' and not os.listdir(out / 'logs')
+    else:
+        assert not out.exists()
+    if case == 'long-path':        # with the time it would take at the largest step
+        assert 'largest step' in line and 'revolutions' in line and 'days' in line
+    assert not _processes_of(out)
+
+
+def test_demo_success_needs_every_segment_within_tolerance():
+    from vibrobot_ros.cli.demo import _format_table, _summary, GOAL_TOLERANCE_RAD
+    from vibrobot_ros.nodes.planner import PLANNER_SPEED_MARGIN
+    from vibrobot_ros.params import load_params
+    from vibrobot_ros.planning import load_path, plan_path
+    from vibrobot_ros.planning.programs import segment_targets
+    from vibrobot_ros.board.config import load_board_config
+    params = load_params()
+    segments, _ = load_path(PAPER_PATH)
+    plan = plan_path(params, segments, margin=PLANNER_SPEED_MARGIN)
+    targets = segment_targets(plan.segments, (0.0, 0.0, 0.0))
+    ends = list(targets)
+    ends[1] = (targets[1][0] + 5e-6, targets[1][1], targets[1][2])   # 5 um off, then back
+    outcome = {'start': (0.0, 0.0, 0.0), 'ends': ends, 'final': targets[-1], 'success': True,
+               'message': 'done', 'revolutions_done': 1519, 'revolutions_total': 1519,
+               'sim_duration_s': 12.0, 'wall_duration_s': 12.5}
+    report = _summary(segments, plan, outcome, None, False, 20.0, load_board_config())
+    assert report['success'] is False and report['planner_success'] is True
+    assert report['message'].startswith('segment 2 (rotate) ended 5.000 µm')
+    assert [s['within_tolerance'] for s in report['segments']] == [True, False, True]
+    assert 'OUT' in _format_table(report)
+    outcome['ends'] = list(targets)
+    assert _summary(segments, plan, outcome, None, False, 20.0, load_board_config())['success']
+    outcome['final'] = (targets[-1][0], targets[-1][1], targets[-1][2] + 2 * GOAL_TOLERANCE_RAD)
+    report = _summary(segments, plan, outcome, None, False, 20.0, load_board_config())
+    assert report['success'] is False and 'final pose' in report['message']
 
 
 def test_demo_recording_opens_with_rosbags(demo_run):

@@ -124,3 +124,16 @@ def test_bad_arguments(capsys, args, match):
 def test_bad_argument_subprocess():
     res = _run('--step', '-1e-7')
     assert res.returncode == 2 and '--step' in res.stderr and res.stdout == ''
+
+
+def test_output_says_which_speed_margin(params):
+    # issue 17: 3 % here (the board's), 4 % in the planner node: each output says which
+    text = _run('--step', '5e-7').stdout
+    assert "speed margin 3 % below omega_tip (the board's speed_margin; the planner node " \
+           'plans at 4 %' in text
+    out = json.loads(_run('--rotation', '1e-4', '--json').stdout)
+    assert out['margin'] == 0.03
+    assert json.loads(_run('--step', '5e-7', '--margin', '0.04', '--json').stdout)[
+        'margin'] == 0.04
+    text = _run('--step', '5e-7', '--margin', '0.04').stdout
+    assert 'speed margin 4 % below omega_tip\n' in text

@@ -5,6 +5,7 @@ import json
 import math
 import subprocess
 import sys
+import time
 
 import pytest
 
@@ -132,3 +133,47 @@ def test_help_of_every_subcommand(command):
                           capture_output=True, text=True, timeout=120)
     assert proc.returncode == 0
     assert '--config' in proc.stdout and '--set' in proc.stdout
+
+
+@pytest.mark.parametrize('args, needle', [
+    (['--motor', 'D=1e9', '--duration', '1'], 'rpm'),                 # issue 17: hung, 8 GiB
+    (['--motor', 'D=-200000', '--motor', 'F=200000', '--duration', '3600'], 'revolutions'),
+    (['--motor', 'D=-10218', '--motor', 'F=10218', '--duration', '1', '--sample-dt', '1e-9'],
+     'samples'),
+])
+def test_unbounded_inputs_are_refused_at_once(args, needle):
+    t0 = time.monotonic()
+    proc = subprocess.run([sys.executable, '-m', 'vibrobot_ros.cli', 'simulate', *args],
+                          capture_output=True, text=True, timeout=120)
+    elapsed = time.monotonic() - t0
+    assert proc.returncode == 2, proc.stderr
+    (line,) = proc.stderr.strip().splitlines()
+    assert needle in line and ('at most' in line or '<=' in line)
+    # answered before any integration or allocation: the process start and imports only
+    # (~1.7 s here; the issue asks for 2 s, generously bounded on a shared machine)
+    assert elapsed < 10.0, elapsed
+
+
+def test_speed_limit_is_the_motor_at_the_voltage_limit():
+    from vibrobot_ros.cli.simulate import speed_limit, voltage_limit
+    from vibrobot_ros.physics.motor import steady_state_speed
+    params = load_params()
+    limit = speed_limit(params)
+    assert limit == pytest.approx(steady_state_speed(params.motor, voltage_limit(params)))
+    assert limit > 10 * omega_tip(params.platform)      # tipping stays reachable
+
+
+def test_long_run_memory_is_bounded():
+    # 300 s at 9400 rpm: 3 million samples at the default 64 per revolution (~340 MB in
+    # the core); sampled more coarsely instead (at most MAX_SAMPLES)
+    code = ('import resource, sys; from vibrobot_ros.cli import main; '
+            "s = main(['simulate', '--json', '--motor', 'D=-9400', '--motor', 'F=9400', "
+            "'--duration', '300']); "
+            'print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss, file=sys.stderr); '
+            'sys.exit(s)')
+    proc = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
+                          timeout=600)
+    assert proc.returncode == 0, proc.stderr
+    assert json.loads(proc.stdout)['mode'] == 'closed_orbit'
+    peak_mib = int(proc.stderr.strip().splitlines()[-1]) / 1024
+    assert peak_mib < 450, peak_mib   # ~340 here (~200 of it the imports); ~630 before

@@ -295,3 +295,45 @@ def test_row_default_tolerance_is_half_a_digit():
     assert Row('a', 's', 0.00177, 0.001774).agrees
     with pytest.raises(ValueError):
         Row('a', 's', 'text', 1.0)
+
+
+# --- issue 17: checked inputs, nothing left behind, one documented margin -------------------
+
+@pytest.mark.parametrize('case', ['missing', 'long', 'tiny-steps'])
+def test_failed_run_leaves_no_folder(tmp_path, case):
+    path = tmp_path / f'{case}.yaml'
+    if case == 'long':
+        path.write_text('segments:\n  - kind: translate\n    distance: 1000.0\n')
+    elif case == 'tiny-steps':     # 5 mm in 10 nm steps: 500,000 revolutions
+        path.write_text('segments:\n  - kind: translate\n    distance: 5.0e-3\n'
+                        '    step_size: 1.0e-8\n')
+    out = tmp_path / 'out'
+    res = _vibrobot('reproduce', '-o', str(out), '--path', str(path))
+    assert res.returncode == 2, res.stdout[-2000:] + res.stderr[-2000:]
+    (line,) = res.stderr.strip().splitlines()
+    assert {'missing': 'cannot read path file', 'long': '--max-path-length',
+            'tiny-steps': 'revolutions'}[case] in line
+    if case != 'missing':          # says how long it would take at the largest step
+        assert 'largest step' in line and 'platform time' in line
+    assert not out.exists() and res.stdout == ''   # refused before any figure was made
+
+
+def test_failure_keeps_a_folder_it_did_not_create(tmp_path):
+    out = tmp_path / 'mine'
+    out.mkdir()
+    (out / 'notes.txt').write_text('keep')
+    res = _vibrobot('reproduce', '-o', str(out), '--path', str(tmp_path / 'nope.yaml'))
+    assert res.returncode == 2
+    assert sorted(os.listdir(out)) == ['notes.txt']
+
+
+def test_outputs_say_which_speed_margin(rows, repro):
+    from vibrobot_ros.analysis.inverse import DEFAULT_SPEED_MARGIN
+    from vibrobot_ros.cli.inverse import PLANNER_MARGIN_NOTE
+    from vibrobot_ros.nodes.planner import PLANNER_SPEED_MARGIN
+    assert repro.path['margin'] == DEFAULT_SPEED_MARGIN
+    by = {r.quantity: r for r in rows}
+    row = by['Sec. 8 part (ii): rotation step 0.2 mrad, speed']
+    assert "board's speed margin (3 % below ω_hop" in row.explanation
+    assert f'{PLANNER_SPEED_MARGIN * 100:g} %' in PLANNER_MARGIN_NOTE
+    assert f'{DEFAULT_SPEED_MARGIN * 100:g} %' in PLANNER_MARGIN_NOTE

@@ -5,17 +5,16 @@ Every subcommand accepts ``--config FILE`` and ``--set KEY=VALUE``
 (repeatable) to override the platform parameters, and ``--set
 board.NAME=VALUE`` for the motor board's settings (``board:`` in the file).
 Errors in the arguments or parameters print one line naming the argument and
-exit with status 2; they never print a traceback.
+exit with status 2; they never print a traceback.  Each subcommand's
+``--help`` ends with its exit statuses (:data:`EXIT_CODES`); ``vibrobot
+--version`` prints the package version.
 """
 
 import argparse
 import importlib
 import sys
 
-from ..board.config import load_board_config
-from ..params import load_params
-
-__all__ = ['main', 'SUBCOMMANDS']
+__all__ = ['EXIT_CODES', 'main', 'SUBCOMMANDS', 'version']
 
 # name -> module (relative to this package) that provides add_parser() and run()
 SUBCOMMANDS = {
@@ -29,6 +28,79 @@ SUBCOMMANDS = {
     'demo': 'demo',
     'bringup': 'bringup',
 }
+
+
+_BAD_INPUT = 'a bad argument, parameter or input file (one line on stderr)'
+#: Exit statuses of each subcommand, listed at the end of its ``--help``.
+EXIT_CODES = {
+    'analyze': ((0, 'the report was printed'), (2, _BAD_INPUT)),
+    'simulate': ((0, 'the run was simulated and reported'),
+                 (2, _BAD_INPUT + ', also a speed beyond the motor model or a run too large')),
+    'inverse': ((0, 'the step is feasible; the speed was printed'),
+                (2, 'the step is outside the achievable range (printed), or ' + _BAD_INPUT)),
+    'board-emulator': ((0, 'stopped by SIGINT / SIGTERM'), (2, _BAD_INPUT)),
+    'record': ((0, 'the bag was finished (also after SIGINT / SIGTERM)'),
+               (2, _BAD_INPUT + ', or the output exists')),
+    'plot': ((0, 'at least one figure was written'),
+             (1, 'the recording holds none of /odom, /leg_forces, /joint_states'),
+             (2, 'not a recording (a bag directory or an .mcap file), or ' + _BAD_INPUT)),
+    'reproduce': ((0, 'every selected figure and table was written'),
+                  (2, _BAD_INPUT + '; nothing is left behind'), (130, 'interrupted')),
+    'demo': ((0, 'the goal succeeded: every segment and the final pose within the '
+                 "planner's tolerances"),
+             (1, 'it did not (the reason is printed): a segment or the final pose out of '
+                 'tolerance, a board fault, a node that failed, the timeout'),
+             (2, _BAD_INPUT + ', a non-empty output folder or a path too long; nothing '
+                 'is started'),
+             (130, 'interrupted (Ctrl-C / SIGTERM); the recording and the summary are '
+                   'still written')),
+    'bringup': ((0, 'stopped by Ctrl-C / SIGTERM'), (1, 'a node exited on its own (named)'),
+                (2, _BAD_INPUT)),
+}
+
+
+def version():
+    """Return the installed version of vibrobot_ros (package.xml's when not installed)."""
+    import importlib.metadata
+    try:
+        return importlib.metadata.version('vibrobot_ros')
+    except importlib.metadata.PackageNotFoundError:
+        pass
+    import os
+    import re
+    path = os.path.join(os.path.dirname(__file__), os.pardir, os.pardir, 'package.xml')
+    try:
+        with open(path, encoding='utf-8') as f:
+            found = re.search(r'<version>([^<]+)</version>', f.read())
+    except OSError:
+        found = None
+    return found.group(1) if found else 'unknown'
+
+
+class _HelpFormatter(argparse.HelpFormatter):
+    """Wrap paragraphs as argparse does, but keep the lines of indented blocks (exit codes)."""
+
+    def _fill_text(self, text, width, indent):
+        out = []
+        for para in text.split('\n\n'):
+            lines = para.splitlines()
+            if any(line.startswith('  ') for line in lines):
+                out.append('\n'.join(indent + line for line in lines))
+            else:
+                out.append(super()._fill_text(para, width, indent))
+        return '\n\n'.join(out)
+
+
+def _exit_epilog(name, epilog):
+    codes = EXIT_CODES.get(name)
+    if not codes:
+        return epilog
+    import textwrap
+    width = max(len(str(code)) for code, _ in codes)
+    text = 'exit status:\n' + '\n'.join(
+        textwrap.fill(what, 78, initial_indent=f'  {code:>{width}}  ',
+                      subsequent_indent=' ' * (width + 4)) for code, what in codes)
+    return f'{epilog}\n\n{text}' if epilog else text
 
 
 class CliError(ValueError):
@@ -51,7 +123,11 @@ def build_parser():
     parser = argparse.ArgumentParser(
         prog='vibrobot',
         description='Simulate and analyse the vibration-microactuator platform of '
-                    'Vartholomeos & Papadopoulos (2006).')
+                    'Vartholomeos & Papadopoulos (2006).',
+        epilog='Every COMMAND --help lists its exit statuses: 0 success, 2 a bad argument '
+               '(one line on stderr), and what else it returns.',
+        formatter_class=_HelpFormatter)
+    parser.add_argument('--version', action='version', version=f'vibrobot {version()}')
     sub = parser.add_subparsers(dest='command', metavar='COMMAND', required=True)
     common = _common_parser()
     for name, module_name in SUBCOMMANDS.items():
@@ -61,16 +137,31 @@ def build_parser():
             sub.add_parser(name, help=f'(unavailable: {exc})')
             continue
         module.add_parser(sub, common)
+    for name, sub_parser in sub.choices.items():
+        sub_parser.formatter_class = _HelpFormatter
+        sub_parser.epilog = _exit_epilog(name, sub_parser.epilog)
     return parser
 
 
 def main(argv=None):
-    """Entry point of the ``vibrobot`` console script."""
-    parser = build_parser()
-    args = parser.parse_args(argv)
+    """
+    Entry point of the ``vibrobot`` console script.
+
+    The imports happen in here (the board's and the physics core's take a
+    second or more), so that a Ctrl-C while they run ends with status 130 and
+    one line, not a traceback.
+    """
+    try:
+        parser = build_parser()
+        args = parser.parse_args(argv)
+    except KeyboardInterrupt:
+        print('vibrobot: interrupted while starting; nothing was done', file=sys.stderr)
+        return 130
     if not hasattr(args, 'run'):
         parser.error(f'{args.command}: not available in this installation')
     try:
+        from ..board.config import load_board_config
+        from ..params import load_params
         board = [o for o in args.overrides if o.strip().startswith('board.')]
         params = load_params(args.config, [o for o in args.overrides if o not in board])
         args.board_config = load_board_config(args.config, _board_overrides(board))

@@ -7,8 +7,8 @@ planner and either the simulator (``sim``) or the hardware bridge
 parameter file, and keeps them running until Ctrl-C (or SIGTERM), when it
 stops them (each commands 0 V / zero speed on the way out).  Swapping the
 simulator for the robot is this one argument; the driver and the planner are
-the same.  If a node exits on its own, the others are stopped and the exit
-status is 1.
+the same.  If a node exits on its own, the others are stopped, the node and
+the last line of its log are named, and the exit status is 1.
 """
 
 import os
@@ -16,7 +16,7 @@ import signal
 import sys
 import time
 
-from .processes import node_environment, ProcessGroup
+from .processes import check_domain_id, node_environment, ProcessGroup
 
 __all__ = ['add_parser', 'run']
 
@@ -28,7 +28,7 @@ def add_parser(subparsers, common):
     p = subparsers.add_parser(
         'bringup', parents=[common],
         help='start driver, planner and the simulator or the hardware bridge',
-        description=__doc__.split('\n\n')[1].replace('\n', ' '))
+        description=__doc__.split('\n\n')[1].replace('\n', ' ').replace('``', ''))
     p.add_argument('--backend', choices=sorted(BACKENDS), default='sim',
                    help='sim: the simulator node; hardware: the hardware bridge (default sim)')
     p.add_argument('--port', default=None,
@@ -45,6 +45,7 @@ def run(args, params):
     """Start the nodes and supervise them until a signal; return the exit status."""
     if args.backend == 'hardware' and not args.port:
         raise ValueError('--backend hardware needs --port DEVICE (the motor board)')
+    check_domain_id(args.domain_id)
     log_dir = os.path.abspath(args.log_dir or time.strftime('bringup_%Y%m%d-%H%M%S'))
     os.makedirs(log_dir, exist_ok=True)
     params_file = os.path.join(log_dir, 'params.yaml')
@@ -66,9 +67,8 @@ def run(args, params):
             dead = group.exited()
             if dead:
                 name, code = dead[0]
-                print(f'vibrobot bringup: {name} exited with status {code} (see '
-                      f'{group.log_path(name)}); stopping the others', file=sys.stderr,
-                      flush=True)
+                print(f'vibrobot bringup: {group.describe_exit(name, code)}; stopping the '
+                      'others', file=sys.stderr, flush=True)
                 status = 1
                 break
             time.sleep(0.2)

@@ -23,7 +23,10 @@ from ..analysis.inverse import (
 __all__ = ['JSON_KEYS', 'add_parser', 'parse_value', 'report', 'run']
 
 JSON_KEYS = ('kind', 'step', 'feasible', 'omega_rpm', 'omega_rad_s', 'motor_sense',
-             'iterations', 'residual', 'omega_range_rpm', 'message')
+             'iterations', 'residual', 'omega_range_rpm', 'margin', 'message')
+#: The planner node's speed margin, named in the output (it plans with more headroom).
+PLANNER_MARGIN_NOTE = ("the planner node plans at 4 %: the board's 3 % plus headroom for "
+                       'its speed loop')
 
 
 def add_parser(subparsers, common):
@@ -33,8 +36,7 @@ def add_parser(subparsers, common):
         help='motor speed for a requested step per cycle (Newton-Raphson, Sec. 8)',
         description='Open-loop inverse (Sec. 8, Eq. 41): the motor speed omega at which one '
                     'cycle of pure translation moves the platform by --step metres, or one '
-                    'cycle of pure rotation turns it by --rotation radians.',
-        epilog='Exit status 2 if the step is outside the achievable range (printed).')
+                    'cycle of pure rotation turns it by --rotation radians.')
     what = parser.add_mutually_exclusive_group(required=True)
     what.add_argument('--step', metavar='METERS', default=None,
                       help='translation step per cycle [m], > 0 (e.g. 0.5e-6)')
@@ -43,7 +45,8 @@ def add_parser(subparsers, common):
                            'counterclockwise (e.g. 1e-4; write --rotation=-1e-4 for clockwise)')
     parser.add_argument('--margin', metavar='FRACTION', default=str(DEFAULT_SPEED_MARGIN),
                         help='omega_max below omega_tip / omega_hop, as a fraction '
-                             f"(default {DEFAULT_SPEED_MARGIN}, the driver's speed_margin)")
+                             f"(default {DEFAULT_SPEED_MARGIN}, the board's speed_margin; "
+                             f"{PLANNER_MARGIN_NOTE.replace('%', '%%')})")
     parser.add_argument('--json', action='store_true', help='print one JSON object')
     parser.set_defaults(run=run)
     return parser
@@ -65,7 +68,8 @@ def report(platform, kind, step, margin):
     rng = locomotion_range(platform, kind, margin)
     range_key = 'range_m' if kind == 'translation' else 'range_rad'
     out = {'kind': kind, 'step': step, range_key: [rng.step_min, rng.step_max],
-           'omega_range_rpm': [rad_s_to_rpm(rng.omega_min), rad_s_to_rpm(rng.omega_max)]}
+           'omega_range_rpm': [rad_s_to_rpm(rng.omega_min), rad_s_to_rpm(rng.omega_max)],
+           'margin': margin}
     try:
         sol = inverse_step(platform, abs(step), kind, margin)
     except InfeasibleStep as exc:
@@ -85,6 +89,10 @@ def _text(out):
     lines = [f'{kind} step {format_step(step, kind)} per cycle']
     lines.append(f'  achievable: |step| in (0, {format_step(rng[1], kind)}] per cycle at omega in '
                  f'({out["omega_range_rpm"][0]:.1f}, {out["omega_range_rpm"][1]:.1f}] rpm')
+    limit = 'omega_tip' if kind == 'translation' else 'omega_hop'
+    default = (f" (the board's speed_margin; {PLANNER_MARGIN_NOTE})"
+               if out['margin'] == DEFAULT_SPEED_MARGIN else '')
+    lines.append(f'  speed margin {out["margin"] * 100:g} % below {limit}{default}')
     if not out['feasible']:
         lines.append('  feasible: false -- outside the achievable range')
         return '\n'.join(lines)

@@ -27,9 +27,9 @@ __all__ = ['add_parser', 'default_output', 'run']
 
 
 def default_output(now=None):
-    """Return a new folder name like rosbag2's: ``vibrobot_YYYY_MM_DD-HH_MM_SS``."""
+    """Return a new folder name ``vibrobot_<date>-<time>``: ``vibrobot_YYYYMMDD-HHMMSS``."""
     now = now or datetime.datetime.now()
-    return os.path.abspath(now.strftime('vibrobot_%Y_%m_%d-%H_%M_%S'))
+    return os.path.abspath(now.strftime('vibrobot_%Y%m%d-%H%M%S'))
 
 
 def add_parser(subparsers, common):
@@ -43,7 +43,7 @@ def add_parser(subparsers, common):
                    help='topics to record (default: every visible topic, also those that '
                         'appear later)')
     p.add_argument('-o', '--output', metavar='DIR', default=None,
-                   help='bag directory to create (default: a new vibrobot_<date>-<time> '
+                   help='bag directory to create (default: a new vibrobot_YYYYMMDD-HHMMSS '
                         'folder here); must not exist')
     p.add_argument('--duration', type=float, metavar='S', default=None,
                    help='stop after S seconds of wall time (default: until SIGINT/SIGTERM)')

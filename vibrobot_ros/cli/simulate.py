@@ -12,6 +12,14 @@ JSON keys (stable; other tools script against them): ``x_m, y_m, psi_rad``
 ``step_rad`` (rotation per cycle), ``direction_deg``, ``mode`` (static,
 closed_orbit, locomotion, tipping), ``events`` (count by kind), ``tipped``,
 ``final_state``, ``wall_time_s``, ``real_time_factor``.
+
+Bounded inputs: a speed beyond :func:`speed_limit` (the motor model's steady
+speed at the ``--voltage`` limit, 10x V_nominal: about 20x omega_tip) means
+nothing in this model and is refused, as is a run of more than
+:data:`MAX_REVOLUTIONS` revolutions.  The trajectory holds at most
+:data:`MAX_SAMPLES` samples: without ``--sample-dt`` a long run is sampled
+more coarsely, and a ``--sample-dt`` that would give more is refused, so a
+run's samples stay below ~150 MB (the core allocates them all up front).
 """
 
 import json
@@ -28,6 +36,14 @@ __all__ = ['add_parser', 'classify_run', 'parse_motor_values', 'run']
 RPM = 2.0 * math.pi / 60.0
 MAX_DURATION_S = 3600.0
 CLOSED_ORBIT_TOL = 1e-4
+#: ``--voltage`` limit, in units of V_nominal.
+VOLTAGE_LIMIT_FACTOR = 10.0
+#: Largest number of trajectory samples (14 floats each in the core, and the copies: ~150 MB).
+MAX_SAMPLES = 1_000_000
+#: Largest run in revolutions of the fastest motor: the core records the pose at each
+#: revolution in a buffer of this size (``PlatformSimulator(cycle_capacity=...)``), and
+#: the step per cycle is computed from it.
+MAX_REVOLUTIONS = 1 << 20
 
 
 def _assignment(text):
@@ -88,6 +104,57 @@ def add_parser(subparsers, common):
     p.add_argument('--plot', metavar='FILE.png', help='plot pose and motor speeds to a PNG')
     p.set_defaults(run=run)
     return p
+
+
+def voltage_limit(params):
+    """Largest ``--voltage`` magnitude [V]: :data:`VOLTAGE_LIMIT_FACTOR` x V_nominal."""
+    return VOLTAGE_LIMIT_FACTOR * params.motor.V_nominal
+
+
+def speed_limit(params):
+    """
+    Largest ``--motor`` speed magnitude [rad/s] the model can mean.
+
+    The steady speed of the motor model (Eq. 11) at :func:`voltage_limit`:
+    no voltage this command accepts drives a motor faster.  It lies far above
+    omega_tip and omega_hop, so tipping and hopping stay reachable.
+    """
+    from ..physics.motor import steady_state_speed
+    return abs(steady_state_speed(params.motor, voltage_limit(params)))
+
+
+def _check_speeds(omega, items, params):
+    limit = speed_limit(params)
+    for i, w in enumerate(omega):
+        if abs(w) > limit:
+            from ..analysis.critical_speeds import omega_hop, omega_tip
+            item = next((t for t in items if t.strip().upper().startswith(MOTOR_NAMES[i])),
+                        f'{MOTOR_NAMES[i]}={w / RPM:g}')
+            raise ValueError(
+                f'--motor {item}: |speed| must be <= {limit / RPM:.0f} rpm, the steady speed '
+                f'of the motor model (Eq. 11) at the --voltage limit '
+                f'{voltage_limit(params):g} V (omega_tip is '
+                f'{omega_tip(params.platform) / RPM:.0f} rpm, omega_hop '
+                f'{omega_hop(params.platform) / RPM:.0f} rpm)')
+
+
+def _check_size(duration, wmax, sample_dt, explicit):
+    """Return the sample interval [s]; ValueError if the run is too large."""
+    revolutions = duration * wmax / (2.0 * math.pi)
+    if revolutions > MAX_REVOLUTIONS:
+        raise ValueError(
+            f'--duration {duration:g} s at {wmax / RPM:.0f} rpm is {revolutions:.3g} '
+            f'revolutions; at most {MAX_REVOLUTIONS} (the core records the pose at each '
+            f'revolution): shorten --duration to {MAX_REVOLUTIONS / revolutions * duration:.4g} '
+            's or less')
+    if sample_dt is None:
+        sample_dt = min(1e-3, 2.0 * math.pi / (64.0 * wmax)) if wmax > 0 else 1e-3
+        return max(sample_dt, duration / (MAX_SAMPLES - 2))
+    if duration / sample_dt > MAX_SAMPLES - 2 and explicit:
+        raise ValueError(f'--sample-dt {sample_dt:g} s gives {duration / sample_dt:.3g} '
+                         f'samples; at most {MAX_SAMPLES} (use --sample-dt '
+                         f'{duration / (MAX_SAMPLES - 2):.3g} or more)')
+    return sample_dt
 
 
 def classify_run(result, leg_radius):
@@ -177,18 +244,27 @@ def run(args, params):
     if not (math.isfinite(args.steps_per_cycle) and 8 <= args.steps_per_cycle <= 4096):
         raise ValueError(f'--steps-per-cycle must be in [8, 4096], got {args.steps_per_cycle!r}')
     phases = np.radians(parse_motor_values(args.phase, '--phase'))
+    # Every bound is checked here, before the core allocates the samples or integrates.
     if args.motor:
         omega = parse_motor_values(args.motor, '--motor') * RPM
-        result = simulate(params, args.duration, omega=omega, phase=phases,
-                          sample_dt=args.sample_dt, steps_per_cycle=args.steps_per_cycle)
-        title = 'ideal speeds ' + ', '.join(args.motor) + ' rpm'
+        _check_speeds(omega, args.motor, params)
+        wmax = float(np.max(np.abs(omega)))
     else:
         volts = parse_motor_values(args.voltage, '--voltage')
-        limit = 10.0 * params.motor.V_nominal
+        limit = voltage_limit(params)
         if np.any(np.abs(volts) > limit):
-            raise ValueError(f'--voltage: |V| must be <= {limit:g} V (10x V_nominal)')
+            raise ValueError(f'--voltage: |V| must be <= {limit:g} V '
+                             f'({VOLTAGE_LIMIT_FACTOR:g}x V_nominal)')
+        from ..physics.motor import steady_state_speed
+        wmax = max(abs(steady_state_speed(params.motor, v)) for v in volts)
+    sample_dt = _check_size(args.duration, wmax, args.sample_dt, args.sample_dt is not None)
+    if args.motor:
+        result = simulate(params, args.duration, omega=omega, phase=phases,
+                          sample_dt=sample_dt, steps_per_cycle=args.steps_per_cycle)
+        title = 'ideal speeds ' + ', '.join(args.motor) + ' rpm'
+    else:
         result = simulate(params, args.duration, voltage=volts, phase=phases,
-                          sample_dt=args.sample_dt, steps_per_cycle=args.steps_per_cycle)
+                          sample_dt=sample_dt, steps_per_cycle=args.steps_per_cycle)
         title = 'voltages ' + ', '.join(args.voltage) + ' V'
     summary = summarise(result, params)
     if args.csv:

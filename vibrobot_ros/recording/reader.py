@@ -30,21 +30,42 @@ import numpy as np
 import yaml
 
 __all__ = [
-    'RecordingError', 'decode', 'iter_raw', 'joint_state_arrays', 'leg_force_arrays',
-    'mcap_files', 'message_class', 'odom_arrays', 'read_messages', 'read_metadata',
-    'topic_counts', 'topic_types',
+    'MCAP_MAGIC', 'RecordingError', 'decode', 'iter_raw', 'joint_state_arrays',
+    'leg_force_arrays', 'mcap_files', 'message_class', 'odom_arrays', 'read_messages',
+    'read_metadata', 'topic_counts', 'topic_types',
 ]
+
+
+#: The first bytes of every MCAP file (its magic).
+MCAP_MAGIC = b'\x89MCAP0\r\n'
 
 
 class RecordingError(ValueError):
     """A recording that cannot be read; the message names the file and the reason."""
 
 
+def _check_mcap(path):
+    try:
+        with open(path, 'rb') as f:
+            head = f.read(len(MCAP_MAGIC))
+    except OSError as exc:
+        raise RecordingError(f'{path}: cannot read: {exc.strerror or exc}') from None
+    if head != MCAP_MAGIC:
+        raise RecordingError(f'{path}: not a recording (no MCAP file: a rosbag2 directory '
+                             'or an .mcap file is expected)')
+    return path
+
+
 def mcap_files(recording):
-    """Return the .mcap files of a recording (a bag directory or one .mcap file)."""
+    """
+    Return the .mcap files of a recording (a bag directory or one .mcap file).
+
+    RecordingError (a ValueError) if ``recording`` is neither, or a file in it
+    does not start with the MCAP magic.
+    """
     recording = os.fspath(recording)
     if os.path.isfile(recording):
-        return [recording]
+        return [_check_mcap(recording)]
     if not os.path.isdir(recording):
         raise RecordingError(f'{recording}: no such recording (a bag directory or .mcap file)')
     meta = read_metadata(recording)
@@ -52,11 +73,11 @@ def mcap_files(recording):
         paths = [os.path.join(recording, p) for p in meta.get('relative_file_paths') or []]
         paths = [p for p in paths if os.path.isfile(p)]
         if paths:
-            return paths
+            return [_check_mcap(p) for p in paths]
     paths = sorted(glob.glob(os.path.join(recording, '*.mcap')))
     if not paths:
-        raise RecordingError(f'{recording}: no .mcap file in this directory')
-    return paths
+        raise RecordingError(f'{recording}: not a recording (no .mcap file in this directory)')
+    return [_check_mcap(p) for p in paths]
 
 
 def read_metadata(recording):

@@ -26,6 +26,7 @@ from ..analysis import (
     eq38_x_total, omega_c, omega_hop, omega_sl, omega_tip, omega_tip_closed_form, psi_total,
     rad_s_to_rpm, reduced_problem, rpm_to_rad_s, solve_cycle, x_total,
 )
+from ..analysis.inverse import DEFAULT_SPEED_MARGIN
 from ..physics.motor import time_constant
 
 __all__ = ['Row', 'build_rows', 'format_markdown', 'write_tables']
@@ -300,17 +301,20 @@ def build_rows(repro):
                         + ' The path is re-planned with smaller steps'))
     add(Row('Sec. 8 part (i): 1000 µm in 200 steps', 'Sec. 8', 200.0,
             float(math.ceil(1000e-6 / top)), 'steps (minimum below ω_tip)', tol=0.5,
-            explanation="at the largest reachable step; the planner's count with its speed "
-                        'margin is in the Figs. 18-19 rows'))
+            explanation='at the largest reachable step; the count of Figs. 18-19, planned at '
+                        f"the board's {DEFAULT_SPEED_MARGIN * 100:g} % speed margin, is in "
+                        'their rows (the planner node plans at 4 %: headroom for the speed '
+                        'loop)'))
     w02 = inverse_step(p, 0.2e-3, 'rotation')
     top_r = psi_total(p, omega_hop(p) * (1 - 1e-9))
     add(Row('Sec. 8 part (ii): rotation step 0.2 mrad, speed', 'Sec. 8', 'near 10,000 rpm',
             ('%.1f rpm' % _rpm(w02)) if w02 else
             'not reachable (max %.4f mrad below ω_hop)' % (top_r * 1e3),
             agrees=w02 is not None, explanation=(
-                "reachable below ω_hop = %.1f rpm, but above the planner's speed margin "
-                '(3 %% below ω_hop), so the path is re-planned with smaller steps'
-                % _rpm(omega_hop(p))) if w02 else
+                "reachable below ω_hop = %.1f rpm, but above the board's speed margin "
+                '(%.0f %% below ω_hop, which Figs. 18-19 plan with), so the path is '
+                're-planned with smaller steps' % (_rpm(omega_hop(p)), DEFAULT_SPEED_MARGIN * 100))
+            if w02 else
             'the rotation step is bounded by hopping (Eq. 33)'))
     w05 = inverse_step(p, 0.5e-6)
     add(Row('Sec. 8 part (iii): step 0.5 µm, speed', 'Sec. 8', 'near 10,000 rpm',

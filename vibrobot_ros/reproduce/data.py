@@ -40,7 +40,7 @@ from ..analysis import (
 from ..physics.motor import voltage_for_speed
 from ..physics.simulation import PlatformSimulator, simulate, warm_up
 
-__all__ = ['PATH_FILE', 'Reproduction', 'VOLTAGE_UPDATE_S', 'inverse_step']
+__all__ = ['PATH_FILE', 'Reproduction', 'VOLTAGE_UPDATE_S', 'find_path_file', 'inverse_step']
 
 CLOSED_ORBIT_RPM = 9400.0        # Sec. 7.2, first example
 TRANSLATION_RPM = 10218.0        # Sec. 7.2, second example
@@ -256,7 +256,7 @@ class Reproduction:
                 'omega_c_rot': omega_c(p, 'rotation'), 'omega_hop_rot': omega_hop(p)}
 
 
-def _find_path_file(path_file):
+def find_path_file(path_file):
     """Resolve a relative path file: the working directory, the source tree, share/."""
     if os.path.isabs(path_file) or os.path.exists(path_file):
         return path_file
@@ -281,9 +281,13 @@ def _simulate_path(params, planning, path_file):
     revolutions from the masses at theta = 0 (mod 2 pi), where the platform
     is at rest in every mode, so the blocks chain as in Sec. 8.
     """
-    path_file = _find_path_file(path_file)
+    from ..analysis.inverse import DEFAULT_SPEED_MARGIN
+    path_file = find_path_file(path_file)
     segments, options = planning.load_path(path_file)
-    plan = planning.plan_path(params, segments, max_step=options.get('max_step', 0.0))
+    # The board's speed margin: these runs are at ideal constant speeds, with no speed
+    # loop that would need the planner node's extra headroom.
+    plan = planning.plan_path(params, segments, max_step=options.get('max_step', 0.0),
+                              margin=DEFAULT_SPEED_MARGIN)
     sim = PlatformSimulator(params)
     ts, poses, blocks = [np.zeros(1)], [np.zeros((1, 3))], []
     for block in plan.blocks:
@@ -306,5 +310,6 @@ def _simulate_path(params, planning, path_file):
         if sim.tipped:
             break
     return {'plan': plan, 'segments': segments, 'options': options, 'file': path_file,
+            'margin': DEFAULT_SPEED_MARGIN,
             't': np.concatenate(ts), 'pose': np.concatenate(poses), 'blocks': blocks,
             'tipped': sim.tipped, 'expected': plan.expected_poses()}

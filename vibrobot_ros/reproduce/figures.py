@@ -376,7 +376,9 @@ def fig18(repro, outdir):
     sp = [s.step_size for s in d['plan'].segments]
     fig.suptitle('Fig. 18 — Open-loop path of Sec. 8, displacement along x; planned steps '
                  + ', '.join(f'{v * (1e3 if i == 1 else 1e6):.4g} {"mrad" if i == 1 else "µm"}'
-                             for i, v in enumerate(sp)), fontsize=10)
+                             for i, v in enumerate(sp))
+                 + f"\n(at the board's speed margin, {d['margin'] * 100:g} % below ω_tip / ω_hop; "
+                 'ideal constant speeds)', fontsize=10)
     fig.tight_layout()
     return [_save(fig, outdir, 'fig18_path_x.png')]
 
@@ -401,7 +403,8 @@ def fig19(repro, outdir):
         a.set_ylabel('ψ [mrad]')
         a.grid(alpha=0.3)
         a.legend(fontsize=8, loc='upper left')
-    fig.suptitle('Fig. 19 — Open-loop path of Sec. 8, platform angle ψ', fontsize=10)
+    fig.suptitle("Fig. 19 — Open-loop path of Sec. 8, platform angle ψ (at the board's speed "
+                 f"margin, {d['margin'] * 100:g} % below ω_hop)", fontsize=10)
     fig.tight_layout()
     return [_save(fig, outdir, 'fig19_path_psi.png')]
 
