@@ -66,6 +66,7 @@ from .common import (
 )
 from ..planning import plan_path, plan_step_command, pose_error, Segment
 from ..planning.block_model import BlockModel
+from ..planning.limits import check_path_length, check_plan_size, MAX_PATH_LENGTH_M
 from ..planning.programs import program_for_path, program_for_steps, segment_targets
 from ..planning.progress import ProgramTracker, TrackedPose
 
@@ -80,7 +81,7 @@ STATUS_TIMEOUT_S = 5.0
 REST_TIMEOUT_S = 3.0
 _KINDS = {PathSegment.TRANSLATE: 'translate', PathSegment.ROTATE: 'rotate'}
 _SETTINGS = ('speed_margin', 'goal_tolerance_m', 'goal_tolerance_rad', 'direction_tolerance',
-             'path_tolerance')
+             'path_tolerance', 'max_path_length_m')
 
 
 class _Job:
@@ -113,6 +114,7 @@ class PlannerNode(Node):
         self._load = self.create_client(LoadProgram, 'load_program')
         self._status_sub = self._odom_sub = None   # subscribed only while there is work
         self._idle_since = time.monotonic()
+        self._preparing = 0           # goals and cmd_steps being planned (no job yet)
         self._step_sub = self.create_subscription(StepCommand, 'cmd_step',
                                                   self.cmd_step_callback, DEFAULT_QOS)
         self._action = ActionServer(
@@ -141,6 +143,9 @@ class PlannerNode(Node):
             'a direction between two primitives alternates them; the path may stray from '
             "the straight line by this fraction of the segment's length (fewer, longer "
             'blocks when larger) [-]', 0.0, 1.0))
+        self.declare_parameter('max_path_length_m', MAX_PATH_LENGTH_M, double_descriptor(
+            'a goal whose translations add up to more than this is refused with the time it '
+            'would take [m]', 0.0, 1e3))
         self.declare_parameter('motor_model', 'dc', ParameterDescriptor(
             description="the simulator's motor model the block model runs: dc or ideal "
                         '(read at start-up)', type=ParameterType.PARAMETER_STRING,
@@ -252,6 +257,7 @@ class PlannerNode(Node):
         self.executor.create_task(self._step_job(msg))
 
     async def _step_job(self, msg):
+        self._preparing += 1
         try:
             start = await self._start_pose()
             block = plan_step_command(self._params, msg.step.linear.x, msg.step.linear.y,
@@ -264,6 +270,8 @@ class PlannerNode(Node):
         except (ValueError, RuntimeError) as exc:
             self.get_logger().warning(f'refused cmd_step: {exc}')
             return
+        finally:
+            self._preparing -= 1
         self._preempt('preempted by cmd_step')
         self._start(path, None, [path.segments[0].target])
 
@@ -282,17 +290,24 @@ class PlannerNode(Node):
     async def _execute(self, goal_handle):
         goal = goal_handle.request
         start = (0.0, 0.0, 0.0)
+        self._preparing += 1
         try:
-            start = await self._start_pose()
             segments = [Segment(_KINDS.get(s.kind, f'unknown kind {s.kind}'), s.distance,
                                 s.direction, s.angle, s.step_size) for s in goal.segments]
-            plan = plan_path(self._params, segments, max_step=goal.max_step,
-                             margin=self._settings['speed_margin'],
+            margin = self._settings['speed_margin']
+            check_path_length(self._params, segments, margin,
+                              self._settings['max_path_length_m'], 'max_path_length_m',
+                              'goal')
+            start = await self._start_pose()
+            plan = plan_path(self._params, segments, max_step=goal.max_step, margin=margin,
                              lateral_fraction=self._settings['path_tolerance'])
+            check_plan_size(self._params, segments, plan, margin, 'goal')
             path = program_for_path(plan, self._model, start, self._next_id())
         except (ValueError, RuntimeError) as exc:
             goal_handle.abort()
             return self._result(None, start, [], f'cannot plan the path: {exc}')
+        finally:
+            self._preparing -= 1
         if not path.program.blocks:
             goal_handle.succeed()
             return self._result(None, start, [], 'nothing to do: ' + '; '.join(path.notes))
@@ -359,7 +374,8 @@ class PlannerNode(Node):
         job = self._job
         now = time.monotonic()
         if job is None:
-            if self._status_sub is not None and now - self._idle_since > 2.0:
+            if (self._status_sub is not None and not self._preparing
+                    and now - self._idle_since > 2.0):
                 self._unlisten()
             return
         if not job.tracker.finished and now - job.last_status_wall > STATUS_TIMEOUT_S:
@@ -396,7 +412,7 @@ class PlannerNode(Node):
             result.success = (final is not None and result.error_m <= self._settings[
                 'goal_tolerance_m'] and result.error_rad <= self._settings['goal_tolerance_rad'])
             if not result.success and final is not None:
-                result.message = (f'ended {result.error_m * 1e6:.3f} um / '
+                result.message = (f'ended {result.error_m * 1e6:.3f} µm / '
                                   f'{result.error_rad * 1e3:.4f} mrad from the target: beyond '
                                   f'goal_tolerance_m {self._settings["goal_tolerance_m"]:g} m '
                                   f'/ goal_tolerance_rad '

@@ -132,9 +132,10 @@ class ProgramTracker:
     def revolutions_done(self):
         """Revolutions of the program done so far (whole blocks plus the current one)."""
         done = sum(self._revs[:self.blocks_done])
-        current = self.revolutions if self.blocks_done < len(self._revs) and \
-            self.block_index == self.blocks_done else 0.0
-        return int(done + max(0.0, math.floor(current)))
+        if self.blocks_done < len(self._revs) and self.block_index == self.blocks_done:
+            # the count runs on past the last whole revolution to the stop phase
+            done += min(max(0, math.floor(self.revolutions)), self._revs[self.blocks_done])
+        return int(done)
 
     @property
     def segment_index(self):
