@@ -79,6 +79,7 @@ PY_DEPS=(
     mcap                        # rosbag2 MCAP recordings (vibrobot record/plot)
     pyserial                    # hardware bridge: serial port to the motor board
     pytest hypothesis flake8 flake8-quotes flake8-import-order pydocstyle
+    pytest-xdist                # tests: the modules run on both cores (scripts/test.sh)
     rosbags                     # tests only: an independent rosbag2 reader opens our bags
     'setuptools>=64' wheel      # editable install without build isolation
 )

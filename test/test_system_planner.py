@@ -76,6 +76,9 @@ class Client(SystemClient):
         assert self.reset_client.wait_for_service(timeout_sec=10.0)
         future = self.reset_client.call_async(Reset.Request())
         assert self.spin_until(future.done, 10.0) and future.result().success
+        # odom published before the reset may still be queued: wait for the origin, then
+        # see it stay there
+        assert self.spin_until(lambda: self.odom and self.pose() == (0.0, 0.0, 0.0), 20.0)
         n = len(self.odom)
         assert self.spin_until(lambda: len(self.odom) > n + 5, 20.0)
         assert self.pose() == (0.0, 0.0, 0.0)

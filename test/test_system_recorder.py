@@ -161,7 +161,7 @@ def test_sigint_mid_run_gives_a_finalized_complete_bag(session):
     # contiguous sequence numbers above show, was not lost by the recorder)
     ticks = np.diff(odom['t']) * 1000.0
     assert np.all(np.abs(ticks - np.round(ticks)) < 1e-3) and np.all(np.round(ticks) >= 1)
-    assert counts['/odom'] <= 1000.0 * span + 1  # (no lower bound: that is machine load)
+    assert counts['/odom'] <= 1000.0 * span + 1.5  # every tick: n = span / 1 ms + 1
     # /joint_states goes out with every /odom: the same stamps where both were recorded
     # (their subscriptions matched a few ms apart)
     joint_t = reader.joint_state_arrays(bag)['t']
