@@ -27,6 +27,9 @@
   <exec_depend>python3-numba</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
   <exec_depend>python3-serial</exec_depend>
+  <!-- launch/bringup.launch.py (ros2 launch vibrobot_ros bringup.launch.py) -->
+  <exec_depend>launch</exec_depend>
+  <exec_depend>launch_ros</exec_depend>
   <!-- Also from pip (no rosdep key): mcap (recording, vibrobot record/plot/demo) and, for
        the tests, rosbags: `pip install mcap rosbags` (README, colcon section). -->
 

@@ -199,6 +199,8 @@ files = [(os.path.join(root, 'resource', 'vibrobot_ros'),
          (os.path.join(root, 'package.xml'), os.path.join(share, 'vibrobot_ros', 'package.xml'))]
 files += [(p, os.path.join(share, 'vibrobot_ros', 'config', os.path.basename(p)))
           for p in sorted(glob.glob(os.path.join(root, 'config', '*.yaml')))]
+files += [(p, os.path.join(share, 'vibrobot_ros', 'launch', os.path.basename(p)))
+          for p in sorted(glob.glob(os.path.join(root, 'launch', '*.launch.py')))]
 for src, dst in files:
     if not (os.path.isfile(dst) and filecmp.cmp(src, dst, shallow=False)):
         os.makedirs(os.path.dirname(dst), exist_ok=True)
@@ -226,5 +228,24 @@ for stale in os.listdir(libdir):  # links of console scripts that were removed
         os.remove(path)
         print('[setup] removed stale', os.path.relpath(path, venv))
 PYEOF
+
+# --------------------------------------------------------------------------------------
+# 6. The compiled kernels (numba's on-disk cache): the physics core and the board's, built
+#    once here rather than in the first test or node that needs them (~1 min)
+# --------------------------------------------------------------------------------------
+CACHE_DIR=$("$VPY" -c 'from vibrobot_ros.physics import _jit; print(_jit.CACHE_DIR or "")')
+KERNEL_HASH=$( (hash_tree vibrobot_ros/physics vibrobot_ros/board; echo "$CACHE_DIR") | sha)
+if [ -z "$CACHE_DIR" ] || { stamp_ok kernels "$KERNEL_HASH" && [ -d "$CACHE_DIR" ] \
+        && [ -n "$(ls -A "$CACHE_DIR" 2>/dev/null)" ]; }; then
+    log "kernels: up to date${CACHE_DIR:+ ($CACHE_DIR)}"
+else
+    log "kernels: compiling the physics and board kernels into $CACHE_DIR (about a minute)"
+    "$VPY" -c 'from vibrobot_ros.board.simulated import BoardSimulation
+from vibrobot_ros.params import load_params
+from vibrobot_ros.physics.simulation import warm_up
+warm_up()
+BoardSimulation(load_params()).run_ticks(3)'
+    stamp_set kernels "$KERNEL_HASH"
+fi
 
 log "done in $(( $(now) - T0 )) s; environment for a shell: source scripts/env.sh"

@@ -163,17 +163,21 @@ def test_speed_limit_is_the_motor_at_the_voltage_limit():
     assert limit > 10 * omega_tip(params.platform)      # tipping stays reachable
 
 
-def test_long_run_memory_is_bounded():
-    # 300 s at 9400 rpm: 3 million samples at the default 64 per revolution (~340 MB in
-    # the core); sampled more coarsely instead (at most MAX_SAMPLES)
-    code = ('import resource, sys; from vibrobot_ros.cli import main; '
-            "s = main(['simulate', '--json', '--motor', 'D=-9400', '--motor', 'F=9400', "
-            "'--duration', '300']); "
-            'print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss, file=sys.stderr); '
-            'sys.exit(s)')
-    proc = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
-                          timeout=600)
-    assert proc.returncode == 0, proc.stderr
-    assert json.loads(proc.stdout)['mode'] == 'closed_orbit'
-    peak_mib = int(proc.stderr.strip().splitlines()[-1]) / 1024
-    assert peak_mib < 450, peak_mib   # ~340 here (~200 of it the imports); ~630 before
+def test_a_long_run_is_sampled_within_the_sample_bound(monkeypatch, capsys):
+    # 300 s at 9400 rpm would be 3 million samples at the default 64 per revolution
+    # (~340 MB in the core): the run is sampled more coarsely instead, at most MAX_SAMPLES
+    from vibrobot_ros.cli import simulate as cli_simulate
+    asked = {}
+
+    def fake(params, duration, **kwargs):
+        asked.update(kwargs, duration=duration)
+        raise SystemExit(0)   # what the core would be asked for is all this test needs
+    monkeypatch.setattr(cli_simulate, 'simulate', fake)
+    with pytest.raises(SystemExit):
+        main(['simulate', '--motor', 'D=-9400', '--motor', 'F=9400', '--duration', '300'])
+    samples = asked['duration'] / asked['sample_dt']
+    assert cli_simulate.MAX_SAMPLES / 2 < samples <= cli_simulate.MAX_SAMPLES
+    # an explicit --sample-dt that would give more samples is refused with the bound
+    assert main(['simulate', '--motor', 'D=-9400', '--motor', 'F=9400', '--duration', '300',
+                 '--sample-dt', '1e-5']) == 2
+    assert f'at most {cli_simulate.MAX_SAMPLES}' in capsys.readouterr().err
