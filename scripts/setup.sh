@@ -81,6 +81,7 @@ PY_DEPS=(
     pytest hypothesis flake8 flake8-quotes flake8-import-order pydocstyle
     pytest-xdist                # tests: the modules run on both cores (scripts/test.sh)
     rosbags                     # tests only: an independent rosbag2 reader opens our bags
+    urdf-parser-py              # tests only: the URDF parses as ROS parses it (urdfdom_py)
     'setuptools>=64' wheel      # editable install without build isolation
 )
 REQS=("${ROS_RUNTIME[@]}" "${ROS_BUILD[@]}" "${PY_DEPS[@]}")

@@ -30,8 +30,10 @@ from diagnostic_msgs.msg import DiagnosticArray  # noqa: I100 -- ROS messages af
 from nav_msgs.msg import Odometry
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
+from std_msgs.msg import String
 from std_srvs.srv import SetBool
 from tf2_msgs.msg import TFMessage
+from urdf_parser_py.urdf import URDF
 from vibrobot_interfaces.msg import BoardStatus, LegForces, MotorBlock, MotorCommand
 from vibrobot_interfaces.msg import StepProgram
 from vibrobot_interfaces.srv import Reset
@@ -40,8 +42,11 @@ from vibrobot_ros.analysis import omega_hop, omega_tip, x_total
 from vibrobot_ros.board import Block, BoardConfig, BoardSimulation, Program
 from vibrobot_ros.nodes.common import DEFAULT_QOS, RANGE_HIGH_FINITE
 from vibrobot_ros.nodes.simulator import SimulatorNode
+from vibrobot_ros.nodes.viz_messages import DESCRIPTION_QOS
 from vibrobot_ros.params import load_params, PARAMETER_SCHEMA
+from vibrobot_ros.physics.model import leg_positions
 from vibrobot_ros.physics.motor import gravity_compensation_voltage, steady_state_speed
+from visualization_msgs.msg import MarkerArray
 
 RPM = 2.0 * math.pi / 60.0
 TWO_PI = 2.0 * math.pi
@@ -385,6 +390,66 @@ def test_odom_tf_leg_forces_frames_and_rep103_units(make):
             assert transform.transform.rotation.w == o.pose.pose.orientation.w
             matched += 1
     assert matched >= 3
+
+
+def test_robot_description_is_latched_and_frames_carry_the_prefix(make):
+    # A viewer that subscribes late still gets the URDF (transient local); its joints are
+    # the ones joint_states names, its links and every published frame carry frame_prefix.
+    h = make(frame_prefix='r1/')
+    urdf = []
+    h.helper.create_subscription(String, 'robot_description', urdf.append, DESCRIPTION_QOS)
+    assert h.spin_until(lambda: urdf), 'no robot_description for a late subscriber'
+    robot = URDF.from_xml_string(urdf[-1].data)
+    assert robot.get_root() == 'r1/base_link'
+    assert [j.name for j in robot.joints] == list(h.joints[-1].name)
+    odom = h.odom[-1]
+    assert (odom.header.frame_id, odom.child_frame_id) == ('r1/odom', 'r1/base_link')
+    h.node.set_parameters([Parameter('mu', value=0.45)])
+    # republished on a parameter change (same text: mu does not change the geometry)
+    assert h.spin_until(lambda: len(urdf) >= 2)
+    assert urdf[-1].data == urdf[0].data
+
+
+def test_leg_force_markers_show_the_leg_forces(make):
+    # Arrows from each leg's foot: normal force vertical, friction horizontal, scale m/N;
+    # friction red while the leg slides, green while it sticks (as leg_forces says).
+    scale = 0.05
+    h = make(leg_forces_rate_hz=50.0, markers_rate_hz=10.0, marker_scale_m_per_n=scale)
+    markers, legs = [], []
+    h.helper.create_subscription(MarkerArray, 'leg_forces/markers', markers.append,
+                                 RECORD_QOS)
+    h.helper.create_subscription(LegForces, 'leg_forces', legs.append, RECORD_QOS)
+    n = len(h.statuses)
+    h.program_pub.publish(program_msg(7, block_msg((-W, 0.0, W), 40, 0.0, 1)))
+    done = h.wait_event(BoardStatus.EVENT_PROGRAM_DONE, n)
+    assert h.spin_until(lambda: markers and legs
+                        and stamp(markers[-1].markers[0]) >= stamp(done))
+    by_stamp = {stamp(m): m for m in legs}
+    feet = leg_positions(PARAMS.platform)
+    checked = slid = 0
+    for array in markers:
+        assert len(array.markers) == 6
+        leg = by_stamp.get(stamp(array.markers[0]))
+        if leg is None:
+            continue
+        for marker in array.markers:
+            i = marker.id
+            start, end = marker.points
+            assert marker.header.frame_id == 'base_link' and marker.type == marker.ARROW
+            assert (start.x, start.y) == pytest.approx(tuple(feet[i]), abs=1e-12)
+            if marker.ns == 'normal':
+                assert end.z - start.z == pytest.approx(scale * leg.normal[i], rel=1e-9)
+            else:
+                assert end.x - start.x == pytest.approx(scale * leg.friction[i].x, abs=1e-15)
+                assert end.y - start.y == pytest.approx(scale * leg.friction[i].y, abs=1e-15)
+                red = marker.color.r > marker.color.g
+                assert red == leg.sliding[i]
+                slid += red
+        checked += 1
+    assert checked >= 3, 'markers and leg_forces share their samples'
+    assert slid > 0, 'the translation slides the legs at some of the samples'
+    times = [stamp(a.markers[0]) for a in markers]
+    assert min(np.diff(times)) >= 0.1 - 1e-9     # markers_rate_hz, simulation time
 
 
 def test_failed_motor_makes_a_rotation_block_end_with_a_phase_lock_fault(make):

@@ -23,7 +23,11 @@ Topics (relative names; reliable, keep last 10, volatile unless said):
   ``leg_forces`` (vibrobot_interfaces/LegForces, with the operating mode) at
   ``leg_forces_rate_hz``; ``board/status`` (vibrobot_interfaces/BoardStatus,
   keep last 100) on every board event and periodically; ``/clock`` every
-  publish tick with ``publish_clock``; ``/diagnostics`` at 1 Hz wall time.
+  publish tick with ``publish_clock``; ``/diagnostics`` at 1 Hz wall time;
+  ``robot_description`` (std_msgs/String, the URDF of :mod:`vibrobot_ros.description`;
+  transient local, republished when the platform parameters change) and
+  ``leg_forces/markers`` (visualization_msgs/MarkerArray, force arrows) at
+  ``markers_rate_hz``, for RViz and Foxglove.  Frame ids carry ``frame_prefix``.
 - services ``~/reset`` (vibrobot_interfaces/Reset) and ``~/pause``
   (std_srvs/SetBool).
 
@@ -48,10 +52,12 @@ from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
+from std_msgs.msg import String
 from std_srvs.srv import SetBool
 from tf2_msgs.msg import TFMessage
 from vibrobot_interfaces.msg import BoardStatus, LegForces, MotorCommand, StepProgram
 from vibrobot_interfaces.srv import Reset
+from visualization_msgs.msg import MarkerArray
 
 from .board_messages import decode_program, program_from_msg, status_to_msg
 from .common import (
@@ -60,9 +66,12 @@ from .common import (
     MOTOR_NAMES, run_until_signal, stamp_from_seconds, STATUS_QOS, subnormal_reason,
     validate_angle_terms, validate_motor_command,
 )
+from .viz_messages import DESCRIPTION_QOS, leg_force_markers
 from ..board.limits import MOTORS
 from ..board.status import BoardStatus as BoardReport
+from ..description import robot_description
 from ..physics import simulation
+from ..physics.model import leg_positions
 from ..simulator_core import RealTimePacer, SimulatorCore
 
 __all__ = ['MOTOR_MODELS', 'SimulatorNode', 'main']
@@ -99,6 +108,9 @@ class SimulatorNode(Node):
                                    *(get(name) for name in _RATE_NAMES))
         self._apply_failed_motors(get('failed_motors'))
         self._rtf = get('real_time_factor')
+        self._prefix = self._frame_prefix()
+        self._markers_period = self._period(get('markers_rate_hz'))
+        self._markers_due = 0.0
         self._lock = threading.Lock()
         self._inbox = deque()          # host messages for the board, applied between ticks
         self._paused = False
@@ -114,6 +126,10 @@ class SimulatorNode(Node):
         self._diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', DEFAULT_QOS)
         self._clock_pub = (self.create_publisher(Clock, '/clock', DEFAULT_QOS)
                            if get('publish_clock') else None)
+        self._description_pub = self.create_publisher(String, 'robot_description',
+                                                      DESCRIPTION_QOS)
+        self._markers_pub = self.create_publisher(MarkerArray, 'leg_forces/markers',
+                                                  DEFAULT_QOS)
         # raw: bytes that do not decode are refused here instead of stopping the node
         self._command_sub = self.create_subscription(
             MotorCommand, 'board/motor_command', self.motor_command_callback, DEFAULT_QOS,
@@ -125,6 +141,7 @@ class SimulatorNode(Node):
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.add_post_set_parameters_callback(self._post_set_parameters)
         self._init_messages()
+        self._publish_description()
         self.get_logger().info(
             f'simulating platform and board ({model} motors, board at '
             f'{self._board_config.rate_hz:g} Hz), publishing at '
@@ -170,6 +187,29 @@ class SimulatorNode(Node):
                         '(read at start-up)',
             type=ParameterType.PARAMETER_INTEGER, read_only=True,
             integer_range=[IntegerRange(from_value=8, to_value=1000, step=1)]))
+        self.declare_parameter('frame_prefix', '', ParameterDescriptor(
+            description="prefix of the published frame ids and URDF links ('r1/' gives "
+                        'r1/odom, r1/base_link) (read at start-up)',
+            type=ParameterType.PARAMETER_STRING, read_only=True,
+            additional_constraints="empty, or a relative name ending in '/', e.g. 'r1/'"))
+        self.declare_parameter('markers_rate_hz', 10.0, double_descriptor(
+            'rate of leg_forces/markers (visualization_msgs/MarkerArray: friction and '
+            'normal force arrows) [Hz, simulation time], taken from the leg_forces samples '
+            '(so at most leg_forces_rate_hz); 0 = off', 0.0, 100.0))
+        self.declare_parameter('marker_scale_m_per_n', 0.05, double_descriptor(
+            'length of the force arrows per newton [m/N]', 1e-6, 10.0))
+
+    def _frame_prefix(self):
+        prefix = self.get_parameter('frame_prefix').value
+        if prefix and (not prefix.endswith('/') or prefix.startswith('/')
+                       or any(ch.isspace() for ch in prefix)):
+            raise ValueError(f"parameter 'frame_prefix' = {prefix!r}: give '' or a relative "
+                             "name ending in '/', e.g. 'r1/'")
+        return prefix
+
+    @staticmethod
+    def _period(rate_hz):
+        return 1.0 / rate_hz if rate_hz > 0.0 else 0.0
 
     def _initial_pose(self):
         pose = list(self.get_parameter('initial_pose').value)
@@ -217,11 +257,15 @@ class SimulatorNode(Node):
             if ok and params is not self._params:
                 self._core.set_params(params)
                 self._params = params
+                self._publish_description()
                 self.get_logger().info('platform parameters updated')
             if names.keys() & set(_RATE_NAMES):
                 rates = [names.get(n, self.get_parameter(n).value) for n in _RATE_NAMES]
                 self._core.set_rates(*rates)
                 self._restart = True
+            if 'markers_rate_hz' in names:
+                self._markers_period = self._period(names['markers_rate_hz'])
+                self._markers_due = 0.0
             if 'real_time_factor' in names:
                 self._rtf = names['real_time_factor']
                 self._restart = True
@@ -368,16 +412,17 @@ class SimulatorNode(Node):
     # -- messages ----------------------------------------------------------------------
     def _init_messages(self):
         self._odom = Odometry()
-        self._odom.header.frame_id = 'odom'
-        self._odom.child_frame_id = 'base_link'
+        odom_frame, base_frame = self._prefix + 'odom', self._prefix + 'base_link'
+        self._odom.header.frame_id = odom_frame
+        self._odom.child_frame_id = base_frame
         self._joints = JointState()
         self._joints.name = list(MOTOR_NAMES)
         self._tf = TransformStamped()
-        self._tf.header.frame_id = 'odom'
-        self._tf.child_frame_id = 'base_link'
+        self._tf.header.frame_id = odom_frame
+        self._tf.child_frame_id = base_frame
         self._tf_msg = TFMessage(transforms=[self._tf])
         self._legs = LegForces()
-        self._legs.header.frame_id = 'base_link'
+        self._legs.header.frame_id = base_frame
         self._legs.friction = [Vector3(), Vector3(), Vector3()]
         self._clock_msg = Clock()
         self._status_msg = BoardStatus()
@@ -432,6 +477,18 @@ class SimulatorNode(Node):
             legs.state = STATE_CODES[report.state]
             legs.mode = snap.mode
             self._legs_pub.publish(legs)
+            if self._markers_period and snap.t >= self._markers_due:
+                self._markers_due = snap.t + self._markers_period
+                scale = self.get_parameter('marker_scale_m_per_n').value
+                self._markers_pub.publish(leg_force_markers(
+                    report, self._legs_xy, self._prefix + 'base_link', stamp, scale,
+                    0.02 * self._params.platform.l))
+
+    def _publish_description(self):
+        """Publish the URDF of the current parameters on robot_description (latched)."""
+        self._legs_xy = leg_positions(self._params.platform)
+        self._description_pub.publish(String(data=robot_description(self._params,
+                                                                    self._prefix)))
 
     def _offset(self, report):
         """Return a board report on the published clock (board time restarts at a reset)."""
