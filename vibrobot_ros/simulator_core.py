@@ -117,13 +117,27 @@ class SimulatorCore:
     # -- the loop ------------------------------------------------------------------------
     def step(self):
         """Advance one publish tick and return its :class:`Snapshot`."""
+        self.advance(self.ticks_per_publish)
+        return self.collect()
+
+    def advance(self, ticks):
+        """Run ``ticks`` board ticks (none once the platform is lost: :attr:`failed`)."""
         bs = self.bs
         if not self.failed:
             try:
-                for _ in range(self.ticks_per_publish):
+                for _ in range(ticks):
                     bs.step()
             except SimulationError as exc:
                 self.failed = str(exc)
+
+    def halt(self, reason):
+        """Stop the board and integrate no more: the platform is lost (e.g. off the table)."""
+        self.bs.board.stop(reason)
+        self.failed = reason
+
+    def collect(self):
+        """Return the :class:`Snapshot` of the publish tick that :meth:`advance` ran."""
+        bs = self.bs
         events = bs.sim.pop_events()
         self._update_mode(events)
         reports = bs.board.pop_reports()
