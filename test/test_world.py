@@ -35,6 +35,13 @@ def rotate_frame(poly, angle, shift):
     return poly @ np.array([[c, s], [-s, c]]) + shift
 
 
+def inside(poly, point, tol=1e-12):
+    """Return True if ``point`` lies in the convex polygon (either orientation)."""
+    sides = [np.cross(poly[(i + 1) % len(poly)] - poly[i], point - poly[i])
+             for i in range(len(poly))]
+    return all(v >= -tol for v in sides) or all(v <= tol for v in sides)
+
+
 # -- geometry ---------------------------------------------------------------------------
 
 def test_side_by_side_bases_have_the_closed_form_gap():
@@ -62,7 +69,7 @@ def test_separation_does_not_depend_on_the_frame(angle, sx, sy, d, psi):
     assert moved == pytest.approx(gap, abs=1e-12)
     if gap < -1e-9:
         c = contact_point(p, q)
-        assert separation(p, c[None, :]) <= 1e-12   # inside (a point is a polygon too)
+        assert inside(p, c) and inside(q, c)
 
 
 def test_workspace_edge_finds_the_leg_outside():

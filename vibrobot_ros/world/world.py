@@ -40,6 +40,18 @@ class WorldEvent:
     message: str
 
 
+class _Polygons(dict):
+    """The bases' vertices, computed on first use in a check."""
+
+    def __init__(self, world):
+        super().__init__()
+        self._world = world
+
+    def __missing__(self, name):
+        poly = self[name] = self._world.polygon(name)
+        return poly
+
+
 class World:
     """
     The platforms of a :class:`~vibrobot_ros.world.config.WorldConfig` on one clock.
@@ -59,6 +71,7 @@ class World:
             for spec in config.platforms}
         self._names = list(self.cores)
         self._gap = {}        # (a, b) -> separation at the last check [m]
+        self._reaches = {}    # id(core) -> (params, circumradius)
         self._ticks = 0
         self._dt = board_config.dt
         self._t_prev = self.t
@@ -102,17 +115,27 @@ class World:
         """Check contacts and the workspace edge now; return the new WorldEvents."""
         t = self.t
         events = []
-        polys = {name: self.polygon(name) for name in self._names}
+        polys = _Polygons(self)
+        centres = {name: (float(pose[0]), float(pose[1]), self._reach(core))
+                   for name, core in self.cores.items() for pose in (core.bs.sim.pose,)}
         for i, a in enumerate(self._names):
             for b in self._names[i + 1:]:
+                (xa, ya, ra), (xb, yb, rb) = centres[a], centres[b]
+                if math.hypot(xb - xa, yb - ya) > ra + rb + _NEAR:
+                    self._gap[(a, b)] = math.inf      # far from contact
+                    continue
                 event = self._check_pair(a, b, polys, t)
                 if event is not None:
                     events.append(event)
         if self.workspace is not None:
+            (x_lo, x_hi), (y_lo, y_hi) = self.workspace
             for name in self._names:
                 core = self.cores[name]
                 if core.failed:
                     continue
+                x, y, reach = centres[name]
+                if x_lo + reach < x < x_hi - reach and y_lo + reach < y < y_hi - reach:
+                    continue          # every leg inside, whatever the heading
                 legs = outside(polys[name], self.workspace)
                 if legs:
                     leg = 'ABC'[legs[0]]
@@ -126,14 +149,16 @@ class World:
         self._t_prev = t
         return events
 
+    def _reach(self, core):
+        """Circumradius of a platform's base, cached per parameter set."""
+        params = core.bs.params
+        cached = self._reaches.get(id(core))
+        if cached is None or cached[0] is not params:
+            cached = self._reaches[id(core)] = (params, circumradius(params.platform))
+        return cached[1]
+
     def _check_pair(self, a, b, polys, t):
         ca, cb = self.cores[a], self.cores[b]
-        (xa, ya, _), (xb, yb, _) = ca.bs.sim.pose, cb.bs.sim.pose
-        reach = (circumradius(ca.bs.params.platform) + circumradius(cb.bs.params.platform))
-        centres = math.hypot(xb - xa, yb - ya)
-        if centres > reach + _NEAR:
-            self._gap[(a, b)] = centres - reach    # a lower bound, far from contact
-            return None
         gap = separation(polys[a], polys[b])
         before = self._gap.get((a, b), math.inf)
         self._gap[(a, b)] = gap
