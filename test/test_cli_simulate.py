@@ -3,9 +3,9 @@
 import csv
 import json
 import math
+import resource
 import subprocess
 import sys
-import time
 
 import pytest
 
@@ -142,16 +142,18 @@ def test_help_of_every_subcommand(command):
      'samples'),
 ])
 def test_unbounded_inputs_are_refused_at_once(args, needle):
-    t0 = time.monotonic()
+    # Answered before any integration or allocation: judged by the CPU time the process
+    # used (its start and imports, ~2 s here), not by the wall clock, which a loaded
+    # machine stretches.  The issue's hang burnt minutes of CPU and 8 GiB.
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
     proc = subprocess.run([sys.executable, '-m', 'vibrobot_ros.cli', 'simulate', *args],
-                          capture_output=True, text=True, timeout=120)
-    elapsed = time.monotonic() - t0
+                          capture_output=True, text=True, timeout=300)
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
     assert proc.returncode == 2, proc.stderr
     (line,) = proc.stderr.strip().splitlines()
     assert needle in line and ('at most' in line or '<=' in line)
-    # answered before any integration or allocation: the process start and imports only
-    # (~1.7 s here; the issue asks for 2 s, generously bounded on a shared machine)
-    assert elapsed < 10.0, elapsed
+    assert cpu < 8.0, f'{cpu:.1f} s of CPU: the input was not refused before the work'
 
 
 def test_speed_limit_is_the_motor_at_the_voltage_limit():
