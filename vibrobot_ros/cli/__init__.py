@@ -25,6 +25,7 @@ SUBCOMMANDS = {
     'record': 'record',
     'plot': 'plot',
     'reproduce': 'reproduce',
+    'study': 'study',
     'demo': 'demo',
     'bringup': 'bringup',
 }
@@ -46,6 +47,12 @@ EXIT_CODES = {
              (2, 'not a recording (a bag directory or an .mcap file), or ' + _BAD_INPUT)),
     'reproduce': ((0, 'every selected figure and table was written'),
                   (2, _BAD_INPUT + '; nothing is left behind'), (130, 'interrupted')),
+    'study': ((0, 'every run of the study has a row (failed runs included: each gives '
+                  'its reason)'),
+              (1, 'the study is not complete (--max-runs); --resume continues it'),
+              (2, _BAD_INPUT + ', a malformed study file, a non-empty output folder without '
+                  '--resume, or a scheduler that cannot be reached'),
+              (130, 'interrupted; the finished rows are kept for --resume')),
     'demo': ((0, 'the goal succeeded: every segment and the final pose within the '
                  "planner's tolerances"),
              (1, 'it did not (the reason is printed): a segment or the final pose out of '
