@@ -78,6 +78,7 @@ PY_DEPS=(
     numpy scipy pyyaml numba matplotlib
     mcap                        # rosbag2 MCAP recordings (vibrobot record/plot)
     pyserial                    # hardware bridge: serial port to the motor board
+    'dask[distributed]'         # vibrobot study: runs as tasks on local processes or a cluster
     pytest hypothesis flake8 flake8-quotes flake8-import-order pydocstyle
     pytest-xdist                # tests: the modules run on both cores (scripts/test.sh)
     rosbags                     # tests only: an independent rosbag2 reader opens our bags
