@@ -12,7 +12,7 @@ description: >-
   locomotion ranges, largest step and speed, resolution, and the simulated step at the
   paper's working speeds (10,218 rpm translation, 9740 rpm rotation; Sec. 7.2).
 parameters:
-  a: {start: 0.0, stop: 0.3333333333333333, num: 9}     # Sec. 5.3: a in [0, 1/3]
+  a: {start: 0.0, stop: 0.3333333333333333, num: 13}    # Sec. 5.3: a in [0, 1/3]
   h_o: {start: 0.0, stop: 0.012, num: 7}                # Table 2: 0.004 m
 quantities:
   - omega_sl

@@ -230,6 +230,15 @@ def _analytic_step(kind):
 
 # -- simulated --------------------------------------------------------------------------
 
+def _tip_text(sim):
+    """'tipped at t = ... s (leg B ...)' from the simulator's tip / hop event."""
+    events = [e for e in sim.pop_events() if e[1] in ('tip', 'hop')]
+    what = 'hopped' if sim.tip_kind == 'hop' else 'tipped'
+    if not events:
+        return what
+    return f'{what} at t = {events[0][0]:.6g} s'
+
+
 def _sim_step(ctx, opts):
     from ..physics.simulation import PlatformSimulator, warm_up
     warm_up()
@@ -246,8 +255,7 @@ def _sim_step(ctx, opts):
         sim.advance(opts['cycles'] * 2.0 * math.pi / w)
         if sim.tipped:
             raise RunFailure(f'sim_step at {rpm:g} rpm ({opts["pattern"]}): the platform '
-                             f'{"hopped" if sim.tip_kind == "hop" else "tipped"} at t = '
-                             f'{sim.t:.4g} s')
+                             f'{_tip_text(sim)}')
         cyc = sim.cycles
         skip = opts['skip']
         if len(cyc) < skip + 2:
@@ -306,8 +314,8 @@ def _run_ideal(params, plan):
         sim.set_motor_speeds((0.0, 0.0, 0.0))
         cycles += block.cycles
         if sim.tipped:
-            raise RunFailure(f'path_error: the platform {"hopped" if sim.tip_kind == "hop" else "tipped"}'
-                             f' in block {block.segment_index} at t = {sim.t:.4g} s')
+            raise RunFailure(f'path_error: the platform {_tip_text(sim)} in a block of '
+                             f'segment {block.segment_index}')
     return sim.pose, cycles
 
 

@@ -310,7 +310,8 @@ def evaluate_statements(results):
 def _plottable(results):
     """Columns with at least two different values (constant ones are in the summary)."""
     cols = []
-    for c in results.spec.columns():
+    chosen = results.spec.plots
+    for c in results.spec.columns() if chosen is None else chosen:
         v = results.column(c)
         v = v[np.isfinite(v)]
         if v.size and v.max() != v.min():
@@ -405,11 +406,14 @@ def plot_results(results, plot_dir):
             continue
         scale, _ = _unit(col)
         fig, ax = plt.subplots(figsize=(6.4, 4.6))
-        mesh = ax.pcolormesh(X, Y, z * scale, shading='nearest', cmap='viridis')
-        fig.colorbar(mesh, ax=ax, label=_label(col))
+        lo, hi, clipped = _color_limits(z * scale)
+        mesh = ax.pcolormesh(X, Y, z * scale, shading='nearest', cmap='viridis', vmin=lo,
+                             vmax=hi)
+        fig.colorbar(mesh, ax=ax, label=_label(col), extend='both' if clipped else 'neither')
         if len(xs) > 1 and len(ys) > 1 and np.isfinite(z).sum() > 3 and \
                 np.nanmax(z) > np.nanmin(z):
-            cs = ax.contour(X, Y, z * scale, colors='white', linewidths=0.6, levels=6)
+            cs = ax.contour(X, Y, np.clip(z * scale, lo, hi), colors='white', linewidths=0.6,
+                            levels=np.linspace(lo, hi, 8)[1:-1])
             ax.clabel(cs, fontsize=6, fmt='%.4g')
         if spec.constraints:
             _shade_feasible(ax, X, Y, feas)
@@ -447,6 +451,16 @@ def plot_results(results, plot_dir):
         written.append(('feasible.png', 'the feasible region (green) and where each constraint '
                                         'changes'))
     return written
+
+
+def _color_limits(z):
+    """Colour range of a map: the values', or the 5-95 % percentiles if outliers dwarf them."""
+    v = z[np.isfinite(z)]
+    lo, hi = float(v.min()), float(v.max())
+    p5, p95 = (float(x) for x in np.percentile(v, [5, 95]))
+    if p95 > p5 and hi - lo > 20.0 * (p95 - p5):
+        return p5, p95, True
+    return lo, hi, False
 
 
 def _edges(v):

@@ -122,6 +122,8 @@ def execute_run(spec, index):
             except Exception as exc:  # noqa: BLE001 -- a row with the reason, not a crash
                 reasons.append(f'{q.name}: {type(exc).__name__}: {exc}')
     feasible, failed = _constraints_hold(spec, results)
+    if reasons and reasons[0].startswith('bad parameter combination'):
+        feasible = None    # no platform, nothing to judge
     row.update(status=STATUS_FAILED if reasons else STATUS_OK, reason='; '.join(reasons),
                feasible=feasible, violated='; '.join(failed), values=results)
     return row

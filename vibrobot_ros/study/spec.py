@@ -23,6 +23,8 @@ A study file is YAML::
       - {text: ..., source: Sec. 6, check: {kind: monotonic, column: ..., parameter: ...,
          direction: decreasing}}
     worst: {column: path_end_error_m, count: 5}   # Monte Carlo: the worst runs listed
+    plots: [omega_tip_trans_rpm]          # optional: the columns to plot (default: every
+                                          # column that varies)
 
 Grids (lists and ranges) form the Cartesian product, in the order written;
 distributions need ``samples`` and may not be mixed with grids.  A
@@ -50,7 +52,7 @@ __all__ = ['Distribution', 'Parameter', 'StudyError', 'StudySpec', 'load_study',
            'parse_study']
 
 TOP_KEYS = ('name', 'description', 'config', 'set', 'parameters', 'samples', 'seed',
-            'quantities', 'constraints', 'statements', 'worst')
+            'quantities', 'constraints', 'statements', 'worst', 'plots')
 DISTRIBUTIONS = {
     'uniform': ('low', 'high', 'relative'),
     'normal': ('mean', 'std', 'relative'),
@@ -139,6 +141,7 @@ class StudySpec:
     statements: list          # dicts with text, source, check
     worst: dict
     base_values: dict = field(default_factory=dict)   # the base parameter mapping
+    plots: list = None        # columns to plot (None: every column that varies)
 
     @property
     def mode(self):
@@ -432,6 +435,11 @@ def parse_study(data, path='<study>', base_dir='.', config=None, overrides=()):
                 if param.distribution.kind == 'uniform' else param.distribution.a
         elif isinstance(raw, (list, dict)):
             param = Parameter(key, values=_grid(where, raw))
+            for value in param.values[1:]:   # each grid value alone against the base
+                try:
+                    build_params(base_values, {key: value})
+                except ValueError as exc:
+                    raise StudyError(f'{where}: {exc}') from None
             probe = param.values[0]
         else:
             raise StudyError(f'{where}: expected a list of values, a range {{start, stop, '
@@ -489,10 +497,18 @@ def parse_study(data, path='<study>', base_dir='.', config=None, overrides=()):
             raise StudyError(f'{path}: worst.count must be an integer >= 1')
         worst = {'column': worst['column'], 'count': count,
                  'largest': bool(worst.get('largest', True))}
+    plots = data.get('plots')
+    if plots is not None:
+        if not isinstance(plots, list):
+            raise StudyError(f'{path}: plots must be a list of columns')
+        for c in plots:
+            if c not in columns:
+                raise StudyError(f'{path}: plots: {c!r} is not a column; columns: '
+                                 f'{", ".join(columns)}')
     spec = StudySpec(name=name, path=path, description=description, config=config,
                      fixed=fixed, parameters=parameters, samples=samples or 0, seed=seed,
                      quantities=quantities, constraints=constraints, statements=statements,
-                     worst=worst, base_values=base_values)
+                     worst=worst, base_values=base_values, plots=plots)
     if spec.run_count > MAX_RUNS:
         raise StudyError(f'{path}: {spec.run_count} runs; at most {MAX_RUNS}')
     return spec
