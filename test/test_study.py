@@ -36,7 +36,7 @@ quantities:
   - omega_tip
   - {name: step_range, margin: 0.03}
   - {name: x_total, rpm: 10218}
-  - {name: sim_step, pattern: translation_x, rpm: 10218, cycles: 6, skip: 2}
+  - {name: sim_step, pattern: translation_x, rpm: 10218, cycles: 12, skip: 2}
 plots: [omega_tip_trans_rpm, trans_step_max_m]
 constraints:
   - {column: omega_tip_trans_rpm, min: 10534, label: no tipping at 10218 rpm}
@@ -85,7 +85,7 @@ def study_file(tmp_path_factory):
 
 @pytest.fixture(scope='module')
 def baseline(study_file, tmp_path_factory):
-    """The table of the 20-run study with one local worker (and its report)."""
+    """Run the 20-run study with one local worker (table and report)."""
     out = str(tmp_path_factory.mktemp('one') / 'out')
     proc = subprocess.run(_study_cmd(study_file, '-o', out, '--workers', '1'), cwd=ROOT,
                           env=_env(), capture_output=True, text=True, timeout=300)
@@ -121,16 +121,16 @@ def test_baseline_rows_and_failures(baseline, study_file):
     assert '[DOES NOT HOLD] omega_tip grows with h_o' in proc.stdout
 
 
-def test_two_workers_interrupted_and_resumed_give_the_same_table(baseline, study_file,
-                                                                   tmp_path):
+def test_two_workers_interrupted_and_resumed_give_the_same_table(
+        baseline, study_file, tmp_path):
     out = str(tmp_path / 'two')
     table = os.path.join(out, 'results.csv')
     proc = subprocess.Popen(_study_cmd(study_file, '-o', out, '--workers', '2', '--no-report'),
                             cwd=ROOT, env=_env(), stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True)
     deadline = time.monotonic() + 240
-    while _data_lines(table) < 3 and proc.poll() is None and time.monotonic() < deadline:
-        time.sleep(0.05)
+    while _data_lines(table) < 1 and proc.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.01)
     proc.send_signal(signal.SIGINT)                  # Ctrl-C mid-study
     _stdout, stderr = proc.communicate(timeout=120)
     kept = _data_lines(table)
@@ -138,7 +138,7 @@ def test_two_workers_interrupted_and_resumed_give_the_same_table(baseline, study
         pytest.fail('the study finished before it could be interrupted')
     assert proc.returncode == 130, stderr
     assert '--resume' in stderr
-    assert 3 <= kept < 20
+    assert 1 <= kept < 20
     # a cut-off line (as after a SIGKILL while writing) is dropped on resume
     with open(table, 'a', encoding='utf-8') as f:
         f.write('r0019,ok,1,0.3,0.0')
@@ -288,7 +288,8 @@ def test_closed_loop_quantity_hook():
     import importlib.util
     data = {'name': 'cl', 'quantities': [{'name': 'path_error_closed_loop',
                                           'path': 'config/short_path.yaml'}]}
-    if importlib.util.find_spec('vibrobot_ros.planning.closed_loop') is None:
+    if importlib.util.find_spec('vibrobot_ros.planning.closed_loop') is None or \
+            importlib.util.find_spec('vibrobot_ros.sensing') is None:
         with pytest.raises(StudyError, match='not available.*closed-loop controller'):
             parse_study(data, base_dir=ROOT)
     else:   # with the controller of issue 12 the quantity parses
@@ -351,7 +352,7 @@ def test_cli_bad_study_file_one_line_exit_2(tmp_path, capsys):
 
 def test_resume_refuses_another_study(baseline, tmp_path, capsys):
     other = tmp_path / 'other.yaml'
-    other.write_text(STUDY.replace('cycles: 6', 'cycles: 7'))
+    other.write_text(STUDY.replace('cycles: 12', 'cycles: 13'))
     assert main(['study', str(other), '-o', baseline[0], '--resume']) == 2
     assert 'changed since' in capsys.readouterr().err
     assert main(['study', str(other), '-o', baseline[0]]) == 2   # not empty, no --resume

@@ -103,8 +103,8 @@ def run(args, params):
     except StudyError:
         raise
     print(f'{summary["done"]} of {summary["total"]} runs in {summary["table"]} '
-          f'({summary["new"]} now in {summary["wall_s"]:.1f} s, {summary["rate"]:.2f} runs/s; '
-          f'{summary["failed"]} failed)')
+          f'({summary["new"]} now in {summary["wall_s"]:.1f} s with the start of the workers, '
+          f'{summary["steady_rate"]:.2f} runs/s after it; {summary["failed"]} failed)')
     if not args.no_report:
         report, statements = write_report(spec, outdir, summary)
         for s in statements:

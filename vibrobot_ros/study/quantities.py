@@ -48,10 +48,13 @@ planning platform) run by the motor board on the core
 of the final position from the path's target), path_end_error_rad,
 path_end_dx_m, path_end_dy_m, path_cycles.
 
-``path_error_closed_loop`` (``path``, ``sensor``): the same path driven by
-the closed-loop controller of issue 12 with a pose-sensor model; columns
-cl_end_error_m, cl_end_error_rad, cl_cycles.  Parsing it raises
-:class:`QuantityUnavailable` when that controller is not installed.
+``path_error_closed_loop`` (``path``, ``sensor`` preset, default
+interferometer): the path's waypoints (segment targets) driven by the
+closed-loop controller of issue 12 from a pose-sensor model seeded per run,
+on the motor board and the core, the controller's block model of the nominal
+platform: cl_end_error_m / _rad (last waypoint), cl_max_error_m / _rad (worst
+waypoint), cl_cycles.  Parsing it raises :class:`QuantityUnavailable` when
+that controller is not installed.
 """
 
 from dataclasses import dataclass
@@ -274,6 +277,10 @@ def _sim_step(ctx, opts):
     return out
 
 
+_PLANS = {}      # (plan params, path, margin) -> Plan, per worker process
+_PROGRAMS = {}   # ... + board config -> PathProgram
+
+
 def _load_segments(path):
     from ..planning import load_path
     segments, options = load_path(path)
@@ -287,13 +294,23 @@ def _path_error(ctx, opts):
     plan_params = ctx.nominal if opts['plan_on'] == 'nominal' else ctx.params
     plan_board = ctx.nominal_board if opts['plan_on'] == 'nominal' else ctx.board_config
     margin = opts['margin']
-    plan = plan_path(plan_params, segments, max_step=options.get('max_step', 0.0),
-                     margin=margin)
+    key = (plan_params, opts['path'], margin)
+    if key not in _PLANS:   # the nominal plan is the same for every run: once per worker
+        _PLANS.clear() if len(_PLANS) > 16 else None
+        _PLANS[key] = plan_path(plan_params, segments, max_step=options.get('max_step', 0.0),
+                                margin=margin)
+    plan = _PLANS[key]
     target = np.array(segment_targets(segments, (0.0, 0.0, 0.0))[-1])
     if opts['execution'] == 'ideal':
         final, cycles = _run_ideal(ctx.params, plan)
     else:
-        final, cycles = _run_board(ctx.params, ctx.board_config, plan_params, plan_board, plan)
+        pkey = key + (plan_board,)
+        if pkey not in _PROGRAMS:
+            from ..planning.block_model import BlockModel
+            from ..planning.programs import program_for_path
+            _PROGRAMS.clear() if len(_PROGRAMS) > 16 else None
+            _PROGRAMS[pkey] = program_for_path(plan, BlockModel(plan_params, plan_board))
+        final, cycles = _run_board(ctx.params, ctx.board_config, _PROGRAMS[pkey])
     err = final - target
     return {'path_end_error_m': math.hypot(err[0], err[1]),
             'path_end_error_rad': abs(math.remainder(err[2], 2.0 * math.pi)),
@@ -319,13 +336,9 @@ def _run_ideal(params, plan):
     return sim.pose, cycles
 
 
-def _run_board(params, board_config, plan_params, plan_board, plan):
-    """The plan as one board program (block model of the planning platform), run on the core."""
+def _run_board(params, board_config, program):
+    """Run a path program (block model of the planning platform) on the board and the core."""
     from ..board.simulated import BoardSimulation
-    from ..planning.block_model import BlockModel
-    from ..planning.programs import program_for_path
-    model = BlockModel(plan_params, plan_board)
-    program = program_for_path(plan, model)
     bs = BoardSimulation(params, board_config)
     try:
         reports = bs.run_program(program.program)
@@ -345,38 +358,60 @@ def _run_board(params, board_config, plan_params, plan_board, plan):
 
 def closed_loop_controller():
     """
-    The closed-loop path runner of issue 12, or raise :class:`QuantityUnavailable`.
+    Return the closed-loop pieces of issue 12, or raise :class:`QuantityUnavailable`.
 
-    Expected: ``vibrobot_ros.planning.closed_loop.run_path(plan_params,
-    params, segments, board_config=..., sensor=NAME, seed=N)`` returning an
-    object with ``final_pose`` (x, y, psi) and ``cycles``.
+    Uses ``vibrobot_ros.planning.closed_loop`` (``ClosedLoopController(model)``,
+    ``run_closed_loop(bs, sensor, controller, waypoints)`` returning one result
+    per waypoint with ``error_m``, ``error_rad``, ``cycles``, ``success``,
+    ``reason``) and ``vibrobot_ros.sensing`` (``PoseSensor(config)``,
+    ``sensor_config(preset, seed=N)``).  Returns (closed_loop module, sensing
+    module).
     """
     try:
         from ..planning import closed_loop
+        from .. import sensing
     except ImportError:
         raise QuantityUnavailable(
             'path_error_closed_loop: not available: this installation has no closed-loop '
-            'controller (vibrobot_ros.planning.closed_loop, issue 12); use path_error (open '
-            'loop) or install a version with it') from None
-    run = getattr(closed_loop, 'run_path', None)
-    if run is None:
+            'controller (vibrobot_ros.planning.closed_loop and vibrobot_ros.sensing, issue '
+            '12); use path_error (open loop), or a version with the controller') from None
+    missing = [name for mod, name in ((closed_loop, 'ClosedLoopController'),
+                                      (closed_loop, 'run_closed_loop'),
+                                      (sensing, 'PoseSensor'), (sensing, 'sensor_config'))
+               if not hasattr(mod, name)]
+    if missing:
         raise QuantityUnavailable(
-            'path_error_closed_loop: not available: vibrobot_ros.planning.closed_loop has no '
-            'run_path(plan_params, params, segments, board_config=, sensor=, seed=)')
-    return run
+            'path_error_closed_loop: not available: the closed-loop controller lacks '
+            + ', '.join(missing))
+    return closed_loop, sensing
+
+
+_MODELS = {}     # (nominal params, board config) -> BlockModel, per worker process
 
 
 def _path_error_closed_loop(ctx, opts):
+    from ..board.simulated import BoardSimulation
+    from ..planning.block_model import BlockModel
     from ..planning.programs import segment_targets
-    run = closed_loop_controller()
+    closed_loop, sensing = closed_loop_controller()
     segments, _options = _load_segments(opts['path'])
-    result = run(ctx.nominal, ctx.params, segments, board_config=ctx.board_config,
-                 sensor=opts['sensor'], seed=ctx.seed)
-    target = np.array(segment_targets(segments, (0.0, 0.0, 0.0))[-1])
-    err = np.asarray(result.final_pose, dtype=float) - target
-    return {'cl_end_error_m': math.hypot(err[0], err[1]),
-            'cl_end_error_rad': abs(math.remainder(err[2], 2.0 * math.pi)),
-            'cl_cycles': float(getattr(result, 'cycles', math.nan))}
+    key = (ctx.nominal, ctx.nominal_board)
+    if key not in _MODELS:   # the planner's model of the nominal platform, its cache kept
+        _MODELS.clear()
+        _MODELS[key] = BlockModel(ctx.nominal, ctx.nominal_board)
+    controller = closed_loop.ClosedLoopController(_MODELS[key])
+    sensor = sensing.PoseSensor(sensing.sensor_config(opts['sensor'], seed=ctx.seed))
+    bs = BoardSimulation(ctx.params, ctx.board_config)
+    waypoints = segment_targets(segments, (0.0, 0.0, 0.0))
+    results = closed_loop.run_closed_loop(bs, sensor, controller, waypoints)
+    failed = [r for r in results if not r.success]
+    if failed or len(results) < len(waypoints):
+        why = failed[0].reason if failed else 'the run ended early'
+        raise RunFailure(f'path_error_closed_loop: waypoint {len(results) - 1}: {why}')
+    return {'cl_end_error_m': results[-1].error_m, 'cl_end_error_rad': results[-1].error_rad,
+            'cl_max_error_m': max(r.error_m for r in results),
+            'cl_max_error_rad': max(r.error_rad for r in results),
+            'cl_cycles': float(sum(r.cycles for r in results))}
 
 
 # -- registry ---------------------------------------------------------------------------
@@ -492,7 +527,8 @@ QUANTITIES = {
                    lambda o: ['path_end_error_m', 'path_end_error_rad', 'path_end_dx_m',
                               'path_end_dy_m', 'path_cycles'], _path_error),
     'path_error_closed_loop': ('simulated', _cl_opts,
-                               lambda o: ['cl_end_error_m', 'cl_end_error_rad', 'cl_cycles'],
+                               lambda o: ['cl_end_error_m', 'cl_end_error_rad',
+                                          'cl_max_error_m', 'cl_max_error_rad', 'cl_cycles'],
                                _path_error_closed_loop),
 }
 

@@ -117,7 +117,7 @@ class Results:
         return self.data[name]
 
     def grid(self, name):
-        """The column on the grid (array of grid_shape), NaN where a run is missing."""
+        """Return the column as an array of the grid's shape (NaN where a run is missing)."""
         from .spec import grid_shape
         shape = grid_shape(self.spec)
         out = np.full(shape, np.nan)

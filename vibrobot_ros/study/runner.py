@@ -148,7 +148,7 @@ def _fmt(value):
 
 
 def format_row(spec, row):
-    """The row as a list of strings in :func:`table_header` order (floats exactly, repr)."""
+    """Return the row as strings in :func:`table_header` order (floats exactly, repr)."""
     cells = [row['run_id'], row['status'], _fmt(row['feasible'])]
     cells += [_fmt(float(row['params'][k])) for k in spec.keys]
     cells += [_fmt(row['values'][c]) for c in spec.columns()]
@@ -222,18 +222,21 @@ class Progress:
         self.total, self.start_done, self.done, self.failed = total, done, done, 0
         self.stream = stream if stream is not None else sys.stderr
         self.t0 = time.monotonic()
+        self.t_first = None
         self.last = -math.inf
         self.min_interval = min_interval
         self.tty = hasattr(self.stream, 'isatty') and self.stream.isatty()
 
     @property
     def rate(self):
-        """Runs per second since the start of this session."""
-        dt = time.monotonic() - self.t0
-        return (self.done - self.start_done) / dt if dt > 0 else 0.0
+        """Runs per second since the first run of this session arrived (workers started)."""
+        if self.t_first is None or self.done - self.start_done < 2:
+            return 0.0
+        dt = time.monotonic() - self.t_first
+        return (self.done - self.start_done - 1) / dt if dt > 0 else 0.0
 
     def text(self):
-        """The current line."""
+        """Return the current line."""
         frac = self.done / self.total if self.total else 1.0
         width = 24
         bar = '#' * int(round(frac * width))
@@ -248,6 +251,8 @@ class Progress:
         """Count one finished run (or set ``done``) and redraw at most once a second."""
         self.done = self.done + 1 if done is None else done
         self.failed += failed
+        if self.t_first is None:
+            self.t_first = time.monotonic()
         now = time.monotonic()
         if force or now - self.last >= self.min_interval or self.done == self.total:
             self.last = now
@@ -259,7 +264,7 @@ class Progress:
 # -- execution ---------------------------------------------------------------------------
 
 def _client(workers, scheduler):
-    """A dask.distributed Client: on ``scheduler``, or on a LocalCluster of ``workers``."""
+    """Return a dask.distributed Client on ``scheduler``, or on a LocalCluster of ``workers``."""
     try:
         from dask.distributed import Client, LocalCluster
     except ImportError:
@@ -283,7 +288,8 @@ def run_study(spec, outdir, workers=1, scheduler=None, resume=False, max_runs=No
 
     Summary keys: total, done (rows in the table), new (runs computed now),
     failed, complete (every run has a row), table (path), wall_s, rate
-    (runs per second of this session).
+    (runs per second of this session, the cluster's start included),
+    steady_rate (runs per second after the first run arrived).
     """
     os.makedirs(outdir, exist_ok=True)
     table = os.path.join(outdir, TABLE)
@@ -328,7 +334,8 @@ def run_study(spec, outdir, workers=1, scheduler=None, resume=False, max_runs=No
     total_failed = sum(1 for cells in rows.values() if cells[1] == STATUS_FAILED)
     return {'total': spec.run_count, 'done': len(rows), 'new': new, 'failed': total_failed,
             'failed_now': failed, 'complete': len(rows) == spec.run_count, 'table': table,
-            'wall_s': wall, 'rate': new / wall if wall > 0 and new else 0.0}
+            'wall_s': wall, 'rate': new / wall if wall > 0 and new else 0.0,
+            'steady_rate': progress.rate}
 
 
 def _submit_all(client, spec, indices, table, rows, progress):

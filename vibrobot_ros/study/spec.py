@@ -170,7 +170,7 @@ class StudySpec:
         return f'r{index:0{self.width}d}'
 
     def run_values(self, index):
-        """The varied parameter values of run ``index`` (dict key -> value), deterministic."""
+        """Return the varied values of run ``index`` (dict key -> value); deterministic."""
         if self.mode == 'grid':
             sizes = [len(p.values) for p in self.parameters]
             out, rest = {}, index
@@ -182,15 +182,15 @@ class StudySpec:
         return {p.key: p.distribution.sample(rng) for p in self.parameters}
 
     def run_seed(self, index):
-        """A per-run seed for quantities with noise (sensor models): from (seed, index)."""
+        """Return a per-run seed for quantities with noise (sensor models), from (seed, index)."""
         return int(np.random.default_rng([self.seed, index, 7]).integers(2 ** 31))
 
     def columns(self):
-        """Result columns of every quantity, in order."""
+        """Return the result columns of every quantity, in order."""
         return [c for q in self.quantities for c in q.columns]
 
     def digest(self):
-        """A hash of everything that determines the table (resume checks it)."""
+        """Return a hash of everything that determines the table (resume checks it)."""
         blob = json.dumps({
             'base': self.base_values, 'fixed': self.fixed,
             'parameters': [(p.key, list(p.values), None if p.distribution is None else
@@ -310,7 +310,7 @@ def set_nested(values, key, value):
 
 def build_params(base_values, changes):
     """
-    Validated (Params, BoardConfig) of the base mapping with ``changes`` applied.
+    Return the validated (Params, BoardConfig) of the base mapping with ``changes``.
 
     ``changes``: key -> value; ``board.NAME`` keys go to the board's settings,
     every other key (dotted for nested maps) to the platform mapping that
@@ -535,6 +535,5 @@ def grid_shape(spec):
 
 
 def grid_index(spec, index):
-    """The grid position (tuple of axis indices) of run ``index``."""
+    """Return the grid position (tuple of axis indices) of run ``index``."""
     return tuple(int(i) for i in np.unravel_index(index, grid_shape(spec)))
-
