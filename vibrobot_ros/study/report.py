@@ -4,16 +4,18 @@ The study's results: statements judged on the table, plots, ``report.md``.
 A study file's ``statements`` are claims (e.g. the paper's Sec. 6 design
 rules) with a check that is computed from the table, never written down:
 
-* ``monotonic``: ``column`` grows (``direction: increasing``), falls
-  (``decreasing``) or stays (``constant``, within ``rtol``) with
-  ``parameter`` along every grid line of the other parameters;
+* ``monotonic``: ``column`` grows (``direction: increasing``: never falls by
+  more than ``rtol`` of its largest value and rises from the first value to
+  the last), falls (``decreasing``) or stays (``constant``, within ``rtol``)
+  with ``parameter`` along every grid line of the other parameters;
 * ``proportional``: ``column`` ~ ``parameter``^``exponent`` (log-log slope
   within ``tol`` of it) along every line;
 * ``interior_optimum``: the largest ``column`` (or the smallest of a list of
   columns, ``combine: min``) along ``parameter`` lies strictly inside its
   range on every line (an "average value" is best);
-* ``close``: ``column`` and ``other`` agree within ``rtol`` on every run
-  where both exist;
+* ``close``: ``column`` and ``other`` agree within ``rtol`` (relative, plus
+  ``atol``, default ``rtol`` x 1e-3 of the largest value) on every run where
+  both exist;
 * ``agree``: the 0/1 columns ``column`` and ``other`` are equal on every run;
 * ``fraction``: at least ``at_least`` (a count, or a fraction if < 1) of the
   runs have ``column`` within [``min``, ``max``].
@@ -39,7 +41,7 @@ CHECKS = {
     'monotonic': ('column', 'parameter', 'direction', 'rtol'),
     'proportional': ('column', 'parameter', 'exponent', 'tol'),
     'interior_optimum': ('column', 'parameter', 'combine'),
-    'close': ('column', 'other', 'rtol'),
+    'close': ('column', 'other', 'rtol', 'atol'),
     'agree': ('column', 'other'),
     'fraction': ('column', 'min', 'max', 'at_least'),
 }
@@ -149,15 +151,25 @@ def load_results(spec, outdir):
 
 # -- statements --------------------------------------------------------------------------
 
-def _lines(results, column, parameter):
-    """Yield (values of parameter, values of column) along every grid line of ``parameter``."""
+def _lines(results, column, parameter, where=False):
+    """
+    Yield (values of parameter, values of column) along every grid line of ``parameter``.
+
+    With ``where``, also the line's place: text 'k = v, ...' of the other parameters.
+    """
     spec = results.spec
     axis = spec.keys.index(parameter)
     xs = np.array(spec.parameters[axis].values)
     grid = column if isinstance(column, np.ndarray) else results.grid(column)
-    moved = np.moveaxis(grid, axis, -1).reshape(-1, len(xs))
-    for line in moved:
-        yield xs, line
+    moved = np.moveaxis(grid, axis, -1)
+    others = [p for i, p in enumerate(spec.parameters) if i != axis]
+    for idx in np.ndindex(*moved.shape[:-1]):
+        line = moved[idx]
+        if where:
+            place = ', '.join(f'{p.key} = {p.values[i]:.4g}' for p, i in zip(others, idx))
+            yield xs, line, place
+        else:
+            yield xs, line
 
 
 def _column_grid(results, column, combine=None):
@@ -188,8 +200,8 @@ def _check_monotonic(results, c):
     column, parameter, direction = c['column'], c['parameter'], c['direction']
     rtol = float(c.get('rtol', 1e-9))
     good = total = 0
-    examples = []
-    for xs, ys in _lines(results, column, parameter):
+    examples, failures = [], []
+    for xs, ys, place in _lines(results, column, parameter, where=True):
         ok_pts = np.isfinite(ys)
         if ok_pts.sum() < 2:
             continue
@@ -197,20 +209,35 @@ def _check_monotonic(results, c):
         x, y = xs[ok_pts], ys[ok_pts]
         d = np.diff(y)
         tol = rtol * np.max(np.abs(y))
-        if direction == 'increasing':
-            holds = bool(np.all(d > 0))
+        if direction == 'increasing':     # never falls (beyond rtol), and rises overall
+            bad = np.flatnonzero(d < -tol)
+            holds = bad.size == 0 and y[-1] - y[0] > tol
         elif direction == 'decreasing':
-            holds = bool(np.all(d < 0))
+            bad = np.flatnonzero(d > tol)
+            holds = bad.size == 0 and y[0] - y[-1] > tol
         else:
-            holds = bool(np.all(np.abs(d) <= tol))
-        good += holds
-        if len(examples) < 1:
+            bad = np.flatnonzero(np.abs(d) > tol)
+            holds = bad.size == 0
+        good += bool(holds)
+        if not examples:
             examples.append(f'{_show(column, y[0])} at {parameter} = {x[0]:.4g} to '
                             f'{_show(column, y[-1])} at {x[-1]:.4g}')
+        if not holds and len(failures) < 3:
+            if bad.size:
+                k = int(bad[0])
+                failures.append(f'{place or "the line"}: {_show(column, y[k])} at '
+                                f'{parameter} = {x[k]:.4g}, {_show(column, y[k + 1])} at '
+                                f'{x[k + 1]:.4g}')
+            else:
+                failures.append(f'{place or "the line"}: {_show(column, y[0])} to '
+                                f'{_show(column, y[-1])}')
     if total == 0:
         return None, f'no grid line with two values of {column}'
-    return good == total, (f'{column} {direction} with {parameter} on {good} of {total} grid '
-                           f'lines (e.g. {examples[0]})')
+    text = (f'{column} {direction} with {parameter} on {good} of {total} grid lines (e.g. '
+            f'{examples[0]})')
+    if failures:
+        text += '; not on ' + '; '.join(failures) + (' ...' if total - good > 3 else '')
+    return good == total, text
 
 
 def _check_proportional(results, c):
@@ -258,10 +285,18 @@ def _check_close(results, c):
     both = np.isfinite(a) & np.isfinite(b)
     if not both.any():
         return None, f'no run with both {c["column"]} and {c["other"]}'
-    rel = np.abs(a[both] - b[both]) / np.maximum(np.abs(b[both]), 1e-300)
-    holds = bool(np.all(rel <= rtol))
-    return holds, (f'{c["column"]} vs {c["other"]}: largest relative difference '
-                   f'{rel.max():.3g} over {int(both.sum())} runs (tolerance {rtol:g})')
+    a, b = a[both], b[both]
+    # |a - b| <= rtol |b| + atol, atol = rtol x 1e-3 of the column's largest value (so
+    # values that are 0 in one and rounding in the other, e.g. a closed orbit, agree)
+    atol = float(c.get('atol', rtol * 1e-3 * np.max(np.abs(b))))
+    diff = np.abs(a - b)
+    holds = bool(np.all(diff <= rtol * np.abs(b) + atol))
+    big = np.abs(b) > atol
+    rel = float(np.max(diff[big] / np.abs(b[big]))) if big.any() else 0.0
+    return holds, (f'{c["column"]} vs {c["other"]}: largest relative difference {rel:.3g} '
+                   f'over {int(big.sum())} runs with a step, largest absolute '
+                   f'{_show(c["column"], float(diff.max()))} over {int(both.sum())} (tolerance '
+                   f'{rtol:g} relative)')
 
 
 def _check_agree(results, c):
@@ -269,9 +304,15 @@ def _check_agree(results, c):
     both = np.isfinite(a) & np.isfinite(b)
     if not both.any():
         return None, f'no run with both {c["column"]} and {c["other"]}'
-    differ = int(np.sum(a[both] != b[both]))
-    return differ == 0, (f'{c["column"]} and {c["other"]} differ on {differ} of '
-                         f'{int(both.sum())} runs')
+    mask = both & (a != b)
+    differ = int(mask.sum())
+    text = f'{c["column"]} and {c["other"]} differ on {differ} of {int(both.sum())} runs'
+    if differ:
+        k = int(np.flatnonzero(mask)[0])
+        place = ', '.join(f'{key} = {results.column(key)[k]:.4g}' for key in results.spec.keys)
+        text += (f' (e.g. {results.run_id[k]}{": " + place if place else ""}: '
+                 f'{c["column"]} = {a[k]:g}, {c["other"]} = {b[k]:g})')
+    return differ == 0, text
 
 
 def _check_fraction(results, c):
