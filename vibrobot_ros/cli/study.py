@@ -11,14 +11,16 @@ the plots (``DIR/plots/``) and the statements of the study file judged on the
 table (``DIR/statements.json``).
 
 ``--config`` replaces the study file's base parameter file and ``--set``
-adds to its ``set:`` (the command line wins).
+adds to its ``set:`` (the command line wins).  Ctrl-C or SIGTERM stops the
+study with status 130; the finished rows stay in the table.
 """
 
 import os
+import signal
 import sys
 import time
 
-from ..study import load_study, run_study, StudyError, write_report
+from ..study import load_study, run_study, write_report
 
 __all__ = ['add_parser', 'run']
 
@@ -70,6 +72,10 @@ def _check_args(args):
         raise ValueError('--resume needs -o DIR, the folder of the study to continue')
 
 
+def _terminate(signum, frame):
+    raise KeyboardInterrupt
+
+
 def run(args, params):
     """Run ``vibrobot study``."""
     _check_args(args)
@@ -92,6 +98,7 @@ def run(args, params):
     where = args.scheduler or f'{workers} local worker process{"es" if workers > 1 else ""}'
     print(f'study {spec.name}: {spec.run_count} runs ({spec.mode.replace("_", " ")}), '
           f'{len(spec.columns())} columns, on {where} -> {outdir}', file=sys.stderr)
+    previous = signal.signal(signal.SIGTERM, _terminate)   # SIGTERM ends it as Ctrl-C does
     try:
         summary = run_study(spec, outdir, workers=workers, scheduler=args.scheduler,
                             resume=args.resume, max_runs=args.max_runs, study_text=text)
@@ -100,8 +107,8 @@ def run(args, params):
               f'{os.path.join(outdir, "results.csv")} (continue with --resume -o {outdir})',
               file=sys.stderr)
         return 130
-    except StudyError:
-        raise
+    finally:
+        signal.signal(signal.SIGTERM, previous)
     print(f'{summary["done"]} of {summary["total"]} runs in {summary["table"]} '
           f'({summary["new"]} now in {summary["wall_s"]:.1f} s with the start of the workers, '
           f'{summary["steady_rate"]:.2f} runs/s after it; {summary["failed"]} failed)')
