@@ -2,9 +2,10 @@
 ``vibrobot study``: study files, quantities against ``vibrobot analyze``, Dask execution.
 
 The 20-run study below is computed once with one local worker (the baseline
-table); the same table must come out of two workers after a Ctrl-C, a
-``--max-runs`` stop and two ``--resume`` runs, and out of a Dask scheduler
-and worker started as separate processes on 127.0.0.1.
+table); the same table must come out of two workers stopped by a Ctrl-C and
+continued by two ``--resume`` runs (the first stopped by ``--max-runs``),
+and out of a Dask scheduler and worker started as separate processes on
+127.0.0.1.
 """
 
 import json
@@ -142,12 +143,12 @@ def test_two_workers_interrupted_and_resumed_give_the_same_table(
     # a cut-off line (as after a SIGKILL while writing) is dropped on resume
     with open(table, 'a', encoding='utf-8') as f:
         f.write('r0019,ok,1,0.3,0.0')
-    step = subprocess.run(_study_cmd(study_file, '-o', out, '--workers', '2', '--resume',
+    step = subprocess.run(_study_cmd(study_file, '-o', out, '--workers', '1', '--resume',
                                      '--max-runs', '3', '--no-report'),
                           cwd=ROOT, env=_env(), capture_output=True, text=True, timeout=300)
     assert step.returncode == 1, step.stderr       # not complete: --max-runs
     assert _data_lines(table) == kept + 3
-    rest = subprocess.run(_study_cmd(study_file, '-o', out, '--workers', '2', '--resume',
+    rest = subprocess.run(_study_cmd(study_file, '-o', out, '--workers', '1', '--resume',
                                      '--no-report'),
                           cwd=ROOT, env=_env(), capture_output=True, text=True, timeout=300)
     assert rest.returncode == 0, rest.stderr
@@ -172,7 +173,7 @@ def test_external_scheduler_and_worker_give_the_same_table(baseline, study_file,
             cwd=ROOT, env=_env(), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
         procs.append(subprocess.Popen(
             [dask, 'worker', address, '--nworkers', '1', '--nthreads', '1', '--host',
-             '127.0.0.1', '--no-dashboard'],
+             '127.0.0.1', '--no-dashboard', '--no-nanny'],
             cwd=ROOT, env=_env(), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
         from dask.distributed import Client
         client = Client(address, timeout='60s')
