@@ -22,6 +22,8 @@ console_scripts = [
     'hardware_bridge = vibrobot_ros.nodes.hardware_bridge:main',
     'vibrobot-hardware-bridge = vibrobot_ros.nodes.hardware_bridge:main',
     'vibrobot-planner = vibrobot_ros.nodes.planner:main',
+    'velocity = vibrobot_ros.nodes.velocity:main',
+    'vibrobot-velocity = vibrobot_ros.nodes.velocity:main',
 ]
 
 

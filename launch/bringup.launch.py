@@ -1,5 +1,5 @@
 """
-Bring up the platform: driver + planner + the simulator or the hardware bridge.
+Bring up the platform: driver + planner + velocity + the simulator or the hardware bridge.
 
 For a ROS 2 install with ``launch`` / ``launch_ros`` (a colcon build of this
 package installs this file into ``share/vibrobot_ros/launch``)::
@@ -43,6 +43,8 @@ def _nodes(context):
         Node(package='vibrobot_ros', executable='driver', name='driver', output='screen',
              parameters=[params_file]),
         Node(package='vibrobot_ros', executable='planner', name='planner', output='screen',
+             parameters=[params_file]),
+        Node(package='vibrobot_ros', executable='velocity', name='velocity', output='screen',
              parameters=[params_file]),
     ]
     if backend == 'sim':

@@ -60,12 +60,13 @@ def test_bringup_sim_starts_the_suite_and_stops_it(ros_env, tmp_path):
                              str(tmp_path)], env=ros_env(), stdout=subprocess.PIPE,
                             stderr=subprocess.STDOUT, text=True)
     try:
-        names = _wait_graph({'simulator', 'driver', 'planner'}, '/joint_states')
+        names = _wait_graph({'simulator', 'driver', 'planner', 'velocity'}, '/joint_states')
         assert 'hardware_bridge' not in names
     finally:
         code, out = _stop(proc)
     assert code == 0, out
     assert 'simulator 0' in out and 'driver 0' in out and 'planner 0' in out
+    assert 'velocity 0' in out
 
 
 def test_bringup_hardware_swaps_in_the_bridge(ros_env, tmp_path):

@@ -2,7 +2,7 @@
 ``vibrobot bringup --backend sim|hardware``: the node suite without ``ros2 launch``.
 
 The pip-user twin of ``launch/bringup.launch.py``: starts the driver, the
-planner and either the simulator (``sim``) or the hardware bridge
+planner, the velocity node (``cmd_vel``) and either the simulator (``sim``) or the hardware bridge
 (``hardware``, on ``--port``) as separate processes, each with the same
 parameter file, and keeps them running until Ctrl-C (or SIGTERM), when it
 stops them (each commands 0 V / zero speed on the way out).  Swapping the
@@ -27,7 +27,7 @@ def add_parser(subparsers, common):
     """Register ``vibrobot bringup``."""
     p = subparsers.add_parser(
         'bringup', parents=[common],
-        help='start driver, planner and the simulator or the hardware bridge',
+        help='start driver, planner, velocity and the simulator or the hardware bridge',
         description=__doc__.split('\n\n')[1].replace('\n', ' ').replace('``', ''))
     p.add_argument('--backend', choices=sorted(BACKENDS), default='sim',
                    help='sim: the simulator node; hardware: the hardware bridge (default sim)')
@@ -59,9 +59,11 @@ def run(args, params):
     try:
         backend = BACKENDS[args.backend]
         extra = ['-p', f'port:={args.port}'] if args.backend == 'hardware' else []
-        for name, more in ((backend, extra), ('driver', []), ('planner', [])):
+        for name, more in ((backend, extra), ('driver', []), ('planner', []),
+                           ('velocity', [])):
             group.start_node(name, ['--params-file', params_file, *more])
-        print(f'vibrobot bringup: {backend}, driver, planner running (logs in {log_dir}); '
+        print(f'vibrobot bringup: {backend}, driver, planner, velocity running (logs in '
+              f'{log_dir}); '
               'Ctrl-C stops them', flush=True)
         while not stop:
             dead = group.exited()

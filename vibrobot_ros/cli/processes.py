@@ -28,6 +28,7 @@ NODE_MODULES = {
     'simulator': 'vibrobot_ros.nodes.simulator',
     'driver': 'vibrobot_ros.nodes.driver',
     'planner': 'vibrobot_ros.nodes.planner',
+    'velocity': 'vibrobot_ros.nodes.velocity',
     'hardware_bridge': 'vibrobot_ros.nodes.hardware_bridge',
     'record': 'vibrobot_ros.cli',    # `python -m vibrobot_ros.cli record ...`
 }

@@ -18,7 +18,7 @@ Topics (relative names; reliable, keep last 10, volatile unless said):
   fields that fail the checks are refused with a throttled warning naming
   the field, and reported on ``board/status``; the node runs on.
 - publishes ``odom`` (nav_msgs/Odometry, ``odom`` -> ``base_link``, twist in
-  base_link) and ``joint_states`` (``motor_d/e/f``: angle [rad], speed
+  base_link: the mean over ``odom_twist_window_s``, :mod:`vibrobot_ros.odometry`) and ``joint_states`` (``motor_d/e/f``: angle [rad], speed
   [rad/s], torque [N m]) at ``publish_rate_hz``; ``/tf`` at ``tf_rate_hz``;
   ``leg_forces`` (vibrobot_interfaces/LegForces, with the operating mode) at
   ``leg_forces_rate_hz``; ``board/status`` (vibrobot_interfaces/BoardStatus,
@@ -60,8 +60,10 @@ from .common import (
     MOTOR_NAMES, run_until_signal, stamp_from_seconds, STATUS_QOS, subnormal_reason,
     validate_angle_terms, validate_motor_command,
 )
+from ..analysis.critical_speeds import omega_sl
 from ..board.limits import MOTORS
 from ..board.status import BoardStatus as BoardReport
+from ..odometry import MeanTwist
 from ..physics import simulation
 from ..simulator_core import RealTimePacer, SimulatorCore
 
@@ -98,6 +100,9 @@ class SimulatorNode(Node):
                                    get('steps_per_cycle'), pose,
                                    *(get(name) for name in _RATE_NAMES))
         self._apply_failed_motors(get('failed_motors'))
+        self._mean_twist = MeanTwist(get('odom_twist_window_s'), min(
+            float(omega_sl(self._params.platform, k)) for k in ('translation', 'rotation')))
+        self._twist_reset = False
         self._rtf = get('real_time_factor')
         self._lock = threading.Lock()
         self._inbox = deque()          # host messages for the board, applied between ticks
@@ -147,6 +152,10 @@ class SimulatorNode(Node):
         self.declare_parameter('real_time_factor', 1.0, double_descriptor(
             'simulation seconds per wall-clock second [-]: 1 = wall-clock pacing, '
             '0 = as fast as possible', 0.0, 1000.0))
+        self.declare_parameter('odom_twist_window_s', 0.5, double_descriptor(
+            'the twist on odom is the mean velocity over this window of simulation time '
+            '(0 while the platform is at rest) [s] (read at start-up)', 0.001, 100.0,
+            read_only=True))
         self.declare_parameter('motor_model', 'dc', ParameterDescriptor(
             description='what the simulated board drives: dc (voltage-driven DC motors, '
                         'Eq. 10-11) or ideal (ideal speed sources, as in Sec. 7.2) '
@@ -278,6 +287,7 @@ class SimulatorNode(Node):
         with self._lock:
             self._core.reset(pose)
             self._inbox.clear()
+            self._twist_reset = True
             self._restart = True
             t = self._core.t
         self.get_logger().info(f'reset to pose {pose.tolist()} at t = {t:.6f} s')
@@ -402,7 +412,10 @@ class SimulatorNode(Node):
         odom.header.stamp = stamp
         pos, ori = odom.pose.pose.position, odom.pose.pose.orientation
         pos.x, pos.y, ori.z, ori.w = x, y, qz, qw
-        vx, vy, wz = (float(v) for v in snap.twist)
+        if self._twist_reset:
+            self._twist_reset = False
+            self._mean_twist.clear()
+        vx, vy, wz = self._mean_twist.update(snap.t, (x, y, psi), snap.twist, snap.speeds)
         odom.twist.twist.linear.x, odom.twist.twist.linear.y = vx, vy
         odom.twist.twist.angular.z = wz
         self._odom_pub.publish(odom)

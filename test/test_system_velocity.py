@@ -1,0 +1,229 @@
+"""
+System test: cmd_vel drives the platform (simulator, driver, velocity node as processes).
+
+A test-side node publishes geometry_msgs/Twist on ``cmd_vel`` at 10 Hz of
+simulation time -- each message when /clock passes the next 0.1 s, so the
+rate holds on a busy machine -- then a zero twist, and judges the pose at rest
+on ``odom`` (simulation time and poses only).  The simulator is paced at
+real_time_factor 1, not 0: cmd_vel is a stream whose timing matters (the test
+publishes it, the velocity node picks setpoints on odom time), and a
+simulation running flat out would outrun two starved processes on a loaded
+host; paced, a host that falls behind slows the simulation instead.  The
+watchdogs (velocity node, driver, board) are at 2 s for the same reason; the
+stop test checks the velocity node's at that setting.  The cases
+of the velocity issue: linear.x 50 um/s for 4 s -> 200 um +- 5 % along +x;
+linear.y 30 um/s for 4 s (time-shared between the 60 and 120 deg primitives)
+-> 120 um +- 5 % with |x| <= 5 um at the end; angular.z 1 mrad/s for 4 s ->
+4 mrad +- 5 %; linear.x 30 um/s with angular.z 0.5 mrad/s for 6 s within 10 %
+of the integrated command; no more messages -> the motors stop within
+cmd_vel_timeout_s + one control period; refused twists leave the node running.
+"""
+
+import math
+import os
+import subprocess
+import sys
+
+import pytest
+
+from geometry_msgs.msg import Twist  # noqa: I100 -- ROS messages after rclpy
+from rosgraph_msgs.msg import Clock
+from system_client import stamp_s, stop_process, SystemClient
+from vibrobot_interfaces.msg import BoardStatus
+from vibrobot_interfaces.srv import Reset
+
+from vibrobot_ros.nodes.common import DEFAULT_QOS
+from vibrobot_ros.planning.planner import compose
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+CONFIG = os.path.join(ROOT, 'config', 'platform.yaml')
+DISCOVERY_TIMEOUT = 60.0
+RATE_PERIOD = 0.1      # s of simulation time between cmd_vel messages (10 Hz)
+TIMEOUT_S = 2.0        # the velocity node's cmd_vel_timeout_s in this rig
+CONTROL_PERIOD_S = 0.1
+
+
+class Client(SystemClient):
+    """cmd_vel publisher on /clock, odom and board/status recorder."""
+
+    def __init__(self):
+        super().__init__('velocity_test_client')
+        self.cmd_pub = self.node.create_publisher(Twist, 'cmd_vel', DEFAULT_QOS)
+        self.reset_client = self.node.create_client(Reset, 'simulator/reset')
+        self.status = []
+        self.node.create_subscription(BoardStatus, 'board/status', self.status.append, 100)
+        self.clock = -1.0
+        self.node.create_subscription(Clock, '/clock', self._clock, DEFAULT_QOS)
+        self.psi = []
+        self.twist = []
+        self.twist_cmd = None    # published on /clock while set
+        self.until = None        # ... until this simulation time
+        self.next_pub = None
+        self.published = []      # (sim time, twist) of every cmd_vel sent
+
+    def _odom(self, msg):
+        super()._odom(msg)
+        q = msg.pose.pose.orientation
+        self.psi.append(2.0 * math.atan2(q.z, q.w))
+        tw = msg.twist.twist
+        self.twist.append((tw.linear.x, tw.linear.y, tw.angular.z))
+
+    def _clock(self, msg):
+        self.clock = stamp_s(msg.clock)
+        if self.twist_cmd is None:
+            return
+        if self.next_pub is None:
+            self.next_pub = self.clock
+            self.until = self.clock + self.until
+        if self.clock >= self.until - 1e-9:
+            self.twist_cmd = None
+            return
+        if self.clock >= self.next_pub - 1e-9:
+            self.publish(self.twist_cmd)
+            self.next_pub += RATE_PERIOD
+
+    def publish(self, values):
+        lx, ly, az = values
+        msg = Twist()
+        msg.linear.x, msg.linear.y, msg.angular.z = lx, ly, az
+        self.cmd_pub.publish(msg)
+        self.published.append((self.clock, values))
+
+    def pose(self):
+        _, x, y = self.odom[-1]
+        return x, y, self.psi[-1]
+
+    def reset(self):
+        assert self.reset_client.wait_for_service(timeout_sec=10.0)
+        future = self.reset_client.call_async(Reset.Request())
+        assert self.spin_until(future.done, 10.0) and future.result().success
+        assert self.spin_until(lambda: self.odom and self.pose() == (0.0, 0.0, 0.0), 20.0)
+        n = len(self.odom)
+        assert self.spin_until(lambda: len(self.odom) > n + 5, 20.0)
+        assert self.pose() == (0.0, 0.0, 0.0)
+        self.published.clear()
+
+    def drive(self, values, seconds, stop=True):
+        """Publish ``values`` (linear.x, linear.y, angular.z) at 10 Hz for ``seconds`` of sim."""
+        self.next_pub = None
+        self.until = seconds
+        self.twist_cmd = values
+        assert self.spin_until(lambda: self.twist_cmd is None, 30.0 * seconds + 30.0), \
+            'simulation time stalled'
+        if stop:
+            self.publish((0.0, 0.0, 0.0))
+
+    def at_rest(self, timeout=60.0):
+        """Wait for the platform at rest (mean twist 0 for 10 odom messages); return the pose."""
+        def resting():
+            return len(self.twist) > 10 and all(t == (0.0, 0.0, 0.0) for t in self.twist[-10:])
+        n = len(self.twist)
+        assert self.spin_until(lambda: len(self.twist) > n + 10 and resting(), timeout)
+        return self.pose()
+
+    def integrated(self):
+        """The world pose the published commands integrate to (each held until the next)."""
+        pose = (0.0, 0.0, 0.0)
+        rows = self.published
+        for (t0, (vx, vy, wz)), (t1, _) in zip(rows, rows[1:]):
+            dt = t1 - t0
+            pose = compose(pose, (vx * dt, vy * dt, wz * dt))
+        return pose, rows[-1][0] - rows[0][0]
+
+
+@pytest.fixture(scope='module')
+def rig(ros_env):
+    """Simulator (paced, /clock), driver and velocity node; yield a client."""
+    env = ros_env()
+    procs = {}
+    timeout = repr(TIMEOUT_S)   # a double: '2' would be an integer parameter
+    for name, extra in (('simulator', ['-p', 'real_time_factor:=1.0', '-p', 'publish_clock:=true',
+                                       '-p', f'board.command_timeout:={timeout}']),
+                        ('driver', ['-p', f'command_timeout_s:={timeout}']),
+                        ('velocity', ['-p', f'cmd_vel_timeout_s:={timeout}'])):
+        procs[name] = subprocess.Popen(
+            [sys.executable, '-m', f'vibrobot_ros.nodes.{name}', '--ros-args',
+             '--params-file', CONFIG, *extra], env=env, stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT)
+    client = Client()
+    try:
+        assert client.spin_until(lambda: client.odom and client.cmd_pub.get_subscription_count()
+                                 > 0, DISCOVERY_TIMEOUT), 'the nodes did not come up'
+        yield client
+    finally:
+        client.close()
+        codes = {name: stop_process(proc) for name, proc in reversed(list(procs.items()))}
+    logs = {name: proc.stdout.read().decode(errors='replace') for name, proc in procs.items()}
+    assert codes == {'velocity': 0, 'driver': 0, 'simulator': 0}, logs
+
+
+def test_linear_x_50_um_s_for_4_s_moves_200_um(rig):
+    rig.reset()
+    n = len(rig.odom)
+    rig.drive((50e-6, 0.0, 0.0), 4.0)
+    x, y, psi = rig.at_rest()
+    (tx, _, _), duration = rig.integrated()
+    assert duration == pytest.approx(4.0, abs=0.3)
+    assert x == pytest.approx(tx, rel=0.05), (x, tx, duration)
+    assert abs(y) <= 1e-6 and abs(psi) <= 1e-4
+    # the twist on odom is the mean velocity: over the last second of driving it follows
+    # the command (the instantaneous velocity swings by mm/s within each revolution)
+    t_end = rig.published[-1][0]
+    late = [tw[0] for row, tw in zip(rig.odom[n:], rig.twist[n:])
+            if t_end - 1.0 <= row[0] <= t_end]
+    assert late and all(25e-6 <= v <= 100e-6 for v in late), (min(late), max(late))
+    assert sum(late) / len(late) == pytest.approx(50e-6, rel=0.2)
+
+
+def test_linear_y_30_um_s_for_4_s_moves_120_um_time_shared(rig):
+    rig.reset()
+    n_odom = len(rig.odom)
+    rig.drive((0.0, 30e-6, 0.0), 4.0)
+    x, y, psi = rig.at_rest()
+    (_, ty, _), duration = rig.integrated()
+    assert y == pytest.approx(ty, rel=0.05), (x, y, ty, duration)
+    assert abs(x) <= 5e-6, (x, y)
+    # within a window the path strays by at most the stated bound, 0.289 |v| window
+    bound = 30e-6 * 2.0 * math.sin(math.pi / 6) ** 2 / math.sin(math.pi / 3)
+    widest = max(abs(row[1]) for row in rig.odom[n_odom:])
+    assert widest <= 1.1 * bound, (widest, bound)
+
+
+def test_angular_z_1_mrad_s_for_4_s_turns_4_mrad(rig):
+    rig.reset()
+    rig.drive((0.0, 0.0, 1e-3), 4.0)
+    x, y, psi = rig.at_rest()
+    (_, _, tpsi), duration = rig.integrated()
+    assert psi == pytest.approx(tpsi, rel=0.05), (psi, tpsi, duration)
+    assert math.hypot(x, y) <= 1e-6
+
+
+def test_combined_translation_and_rotation_within_ten_percent(rig):
+    rig.reset()
+    rig.drive((30e-6, 0.0, 0.5e-3), 6.0)
+    x, y, psi = rig.at_rest()
+    (tx, ty, tpsi), _ = rig.integrated()
+    assert math.hypot(x - tx, y - ty) <= 0.1 * math.hypot(tx, ty), ((x, y), (tx, ty))
+    assert psi == pytest.approx(tpsi, rel=0.1)
+
+
+def test_refused_twists_then_no_cmd_vel_stops_within_the_timeout(rig):
+    rig.reset()
+    for bad in ((math.nan, 0.0, 0.0), (math.inf, 0.0, 0.0)):
+        rig.publish(bad)
+    msg = Twist()
+    msg.linear.z = 1e-6
+    rig.cmd_pub.publish(msg)
+    rig.run_for(0.5)
+    assert rig.pose() == (0.0, 0.0, 0.0)     # nothing moved, the node runs on
+    rig.published.clear()
+    n_status = len(rig.status)
+    rig.drive((0.0, 0.0, -1e-3), 1.0, stop=False)
+    t_last = rig.published[-1][0]
+    assert rig.spin_until(lambda: any(m.event == BoardStatus.EVENT_STOPPED
+                                      for m in rig.status[n_status:]), 60.0)
+    stop = next(m for m in rig.status[n_status:] if m.event == BoardStatus.EVENT_STOPPED)
+    delay = stamp_s(stop.header.stamp) - t_last
+    assert TIMEOUT_S <= delay <= TIMEOUT_S + CONTROL_PERIOD_S, delay
+    _, _, psi = rig.at_rest()
+    assert psi < -0.5e-3
