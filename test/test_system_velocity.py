@@ -122,7 +122,7 @@ class Client(SystemClient):
         return self.pose()
 
     def integrated(self):
-        """The world pose the published commands integrate to (each held until the next)."""
+        """Return the world pose the published commands integrate to (each held until the next)."""
         pose = (0.0, 0.0, 0.0)
         rows = self.published
         for (t0, (vx, vy, wz)), (t1, _) in zip(rows, rows[1:]):
@@ -133,7 +133,7 @@ class Client(SystemClient):
 
 @pytest.fixture(scope='module')
 def rig(ros_env):
-    """Simulator (paced, /clock), driver and velocity node; yield a client."""
+    """Start simulator (paced, /clock), driver and velocity node; yield a client."""
     env = ros_env()
     procs = {}
     timeout = repr(TIMEOUT_S)   # a double: '2' would be an integer parameter

@@ -18,8 +18,9 @@ Topics (relative names; reliable, keep last 10, volatile unless said):
   fields that fail the checks are refused with a throttled warning naming
   the field, and reported on ``board/status``; the node runs on.
 - publishes ``odom`` (nav_msgs/Odometry, ``odom`` -> ``base_link``, twist in
-  base_link: the mean over ``odom_twist_window_s``, :mod:`vibrobot_ros.odometry`) and ``joint_states`` (``motor_d/e/f``: angle [rad], speed
-  [rad/s], torque [N m]) at ``publish_rate_hz``; ``/tf`` at ``tf_rate_hz``;
+  base_link: the mean over ``odom_twist_window_s``, :mod:`vibrobot_ros.odometry`)
+  and ``joint_states`` (``motor_d/e/f``: angle [rad], speed [rad/s], torque
+  [N m]) at ``publish_rate_hz``; ``/tf`` at ``tf_rate_hz``;
   ``leg_forces`` (vibrobot_interfaces/LegForces, with the operating mode) at
   ``leg_forces_rate_hz``; ``board/status`` (vibrobot_interfaces/BoardStatus,
   keep last 100) on every board event and periodically; ``/clock`` every

@@ -54,7 +54,6 @@ Interfaces (relative names): subscribes ``cmd_vel`` (geometry_msgs/Twist),
 (to the driver) and ``/diagnostics``; calls the driver's ``load_program``.
 """
 
-import math
 import random
 import time
 
@@ -203,7 +202,7 @@ class VelocityNode(Node):
         self._apply(actions)
 
     def odom_callback(self, msg):
-        """The clock and the pose: run what is due."""
+        """Take the clock and the pose of odom; run what is due."""
         self._odom_wall = time.monotonic()
         p = msg.pose.pose.position
         actions = self._controller.update(seconds_of(msg.header.stamp),
