@@ -16,7 +16,8 @@ linear.y 30 um/s for 4 s (time-shared between the 60 and 120 deg primitives)
 -> 120 um +- 5 % with |x| <= 5 um at the end; angular.z 1 mrad/s for 4 s ->
 4 mrad +- 5 %; linear.x 30 um/s with angular.z 0.5 mrad/s for 6 s within 10 %
 of the integrated command; no more messages -> the motors stop within
-cmd_vel_timeout_s + one control period; refused twists leave the node running.
+cmd_vel_timeout_s + one control period; refused twists leave the node running;
+a follow_path goal in progress takes precedence over cmd_vel.
 """
 
 import math
@@ -26,10 +27,14 @@ import sys
 
 import pytest
 
-from geometry_msgs.msg import Twist  # noqa: I100 -- ROS messages after rclpy
+from rclpy.action import ActionClient
+
+from action_msgs.msg import GoalStatus  # noqa: I100 -- ROS messages after rclpy
+from geometry_msgs.msg import Twist
 from rosgraph_msgs.msg import Clock
 from system_client import stamp_s, stop_process, SystemClient
-from vibrobot_interfaces.msg import BoardStatus
+from vibrobot_interfaces.action import FollowPath
+from vibrobot_interfaces.msg import BoardStatus, PathSegment
 from vibrobot_interfaces.srv import Reset
 
 from vibrobot_ros.nodes.common import DEFAULT_QOS
@@ -140,7 +145,8 @@ def rig(ros_env):
     for name, extra in (('simulator', ['-p', 'real_time_factor:=1.0', '-p', 'publish_clock:=true',
                                        '-p', f'board.command_timeout:={timeout}']),
                         ('driver', ['-p', f'command_timeout_s:={timeout}']),
-                        ('velocity', ['-p', f'cmd_vel_timeout_s:={timeout}'])):
+                        ('velocity', ['-p', f'cmd_vel_timeout_s:={timeout}']),
+                        ('planner', [])):
         procs[name] = subprocess.Popen(
             [sys.executable, '-m', f'vibrobot_ros.nodes.{name}', '--ros-args',
              '--params-file', CONFIG, *extra], env=env, stdout=subprocess.PIPE,
@@ -154,7 +160,7 @@ def rig(ros_env):
         client.close()
         codes = {name: stop_process(proc) for name, proc in reversed(list(procs.items()))}
     logs = {name: proc.stdout.read().decode(errors='replace') for name, proc in procs.items()}
-    assert codes == {'velocity': 0, 'driver': 0, 'simulator': 0}, logs
+    assert codes == {'planner': 0, 'velocity': 0, 'driver': 0, 'simulator': 0}, logs
 
 
 def test_linear_x_50_um_s_for_4_s_moves_200_um(rig):
@@ -227,3 +233,29 @@ def test_refused_twists_then_no_cmd_vel_stops_within_the_timeout(rig):
     assert TIMEOUT_S <= delay <= TIMEOUT_S + CONTROL_PERIOD_S, delay
     _, _, psi = rig.at_rest()
     assert psi < -0.5e-3
+
+
+def test_a_follow_path_goal_in_progress_takes_precedence(rig):
+    rig.reset()
+    action = ActionClient(rig.node, FollowPath, 'follow_path')
+    assert action.wait_for_server(timeout_sec=DISCOVERY_TIMEOUT)
+    goal = FollowPath.Goal()
+    goal.segments = [PathSegment(kind=PathSegment.TRANSLATE, distance=300e-6,
+                                 direction=math.pi / 2)]   # ~2.5 s of board time
+    future = action.send_goal_async(goal)
+    assert rig.spin_until(future.done, 60.0) and future.result().accepted
+    result = future.result().get_result_async()
+    assert rig.spin_until(lambda: any(m.state == BoardStatus.STATE_RUN and m.program_id != 0
+                                      for m in rig.status[-3:]), 120.0)
+    n_status = len(rig.status)
+    rig.drive((50e-6, 0.0, 0.0), 1.0)        # ignored: the goal has the board
+    assert not result.done(), 'the goal ended before cmd_vel was tried on it'
+    assert rig.spin_until(result.done, 240.0)
+    assert result.result().status == GoalStatus.STATUS_SUCCEEDED, result.result().result.message
+    assert result.result().result.success, result.result().result.message
+    # the board never ran a speed command (program 0) while the goal was on it
+    assert not any(m.program_id == 0 and m.state == BoardStatus.STATE_RUN
+                   for m in rig.status[n_status:])
+    x, y, psi = rig.at_rest()
+    assert math.hypot(x, y - 300e-6) < 2e-6 and abs(psi) < 2e-4
+    action.destroy()

@@ -47,7 +47,10 @@ Precedence with ``follow_path``: a goal in progress takes precedence.  While
 ``cmd_step``'s), ``cmd_vel`` is ignored with a throttled warning; a goal that
 starts while ``cmd_vel`` drives replaces the motion on the board (its program
 aborts the block), and this node lets go at once, without a stop, until the
-board is idle again.
+board is idle again.  The node learns of a goal from the board's report that
+its program was accepted: a cmd_vel in the milliseconds before that report
+arrives can still replace the goal's program (the goal then fails, saying
+so); an explicit arbitration (the planner telling this node) would close that.
 
 Interfaces (relative names): subscribes ``cmd_vel`` (geometry_msgs/Twist),
 ``odom`` (nav_msgs/Odometry), ``board/status``; publishes ``motor_command``
