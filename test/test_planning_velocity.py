@@ -236,3 +236,31 @@ def test_mean_twist_averages_over_the_window_and_is_zero_at_rest():
     assert out == pytest.approx((50e-6, 0.0, 0.0), abs=1e-12)  # body x: world y
     assert mt.update(1.02, (0.0, 51e-6, math.pi / 2), (0.0, 0.0, 0.0),
                      (10.0, 0.0, 10.0)) == (0.0, 0.0, 0.0)
+
+
+def test_controller_modes_and_their_transitions():
+    vc = VelocityController(PARAMS, MARGIN)
+    vc.update(0.0, (0.0, 0.0, 0.0))
+    assert [a.kind for a in vc.command((20e-6, 0.0, 0.0), (0.0, 0.0, 0.0))] == ['speeds']
+    assert vc.mode == 'speed'
+    # the same primitive, a new speed: a new setpoint, no stop
+    first = vc.setpoint
+    assert [a.kind for a in vc.command((40e-6, 0.0, 0.0), (0.0, 0.0, 0.0))] == ['speeds']
+    assert abs(vc.setpoint[2]) > abs(first[2])
+    # speed -> shared: the speed command is stopped before the window's program
+    actions = vc.command((0.0, 20e-6, 0.0), (0.0, 0.0, 0.0))
+    assert [a.kind for a in actions] == ['stop', 'program'] and vc.mode == 'shared'
+    signs = [tuple(int(math.copysign(1, w)) if w else 0 for w in b.omega)
+             for b in actions[1].payload.blocks]
+    assert signs == [TRANSLATIONS[1].signs, TRANSLATIONS[2].signs]   # 60 and 120 deg
+    # nothing until the window ends (2 s), then the next program
+    for t in (0.4, 0.8, 1.2, 1.6):
+        vc.command((0.0, 20e-6, 0.0), (0.0, 0.0, 0.0))
+        assert vc.update(t, (0.0, 10e-6, 0.0)) == []
+    vc.command((0.0, 20e-6, 0.0), (0.0, 0.0, 0.0))
+    assert [a.kind for a in vc.update(2.0, (0.0, 40e-6, 0.0))] == ['program']
+    # shared -> speed: a speed command replaces the program, no stop
+    assert [a.kind for a in vc.command((0.0, 0.0, 0.0), (0.0, 0.0, 1e-3))] == ['speeds']
+    assert vc.setpoint[0] == vc.setpoint[1] == vc.setpoint[2] > 0.0   # counterclockwise
+    vc.yield_motion()                  # a goal took the board: idle, no stop
+    assert vc.mode == 'idle' and vc.update(3.0, (0.0, 40e-6, 0.0)) == []

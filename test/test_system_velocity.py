@@ -30,6 +30,7 @@ import pytest
 from rclpy.action import ActionClient
 
 from action_msgs.msg import GoalStatus  # noqa: I100 -- ROS messages after rclpy
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import Twist
 from rosgraph_msgs.msg import Clock
 from system_client import stamp_s, stop_process, SystemClient
@@ -65,6 +66,11 @@ class Client(SystemClient):
         self.until = None        # ... until this simulation time
         self.next_pub = None
         self.published = []      # (sim time, twist) of every cmd_vel sent
+        self.diagnostics = []
+        self.node.create_subscription(
+            DiagnosticArray, '/diagnostics',
+            lambda m: self.diagnostics.extend(st for st in m.status
+                                              if st.name == 'velocity: cmd_vel'), 10)
 
     def _odom(self, msg):
         super()._odom(msg)
@@ -259,3 +265,17 @@ def test_a_follow_path_goal_in_progress_takes_precedence(rig):
     x, y, psi = rig.at_rest()
     assert math.hypot(x, y - 300e-6) < 2e-6 and abs(psi) < 2e-4
     action.destroy()
+
+
+def test_a_command_above_the_limit_is_clamped_and_diagnosed(rig):
+    rig.reset()
+    n_diag = len(rig.diagnostics)
+    rig.drive((1e-3, 0.0, 0.0), 2.0)         # 1 mm/s: above the fastest, 137.5 um/s
+
+    def clamped():
+        return any(d.level == DiagnosticStatus.WARN and 'clamped to the fastest along '
+                   'translate_0, 0.000137' in d.message for d in rig.diagnostics[n_diag:])
+    assert rig.spin_until(clamped, 30.0) or clamped()
+    x, _, _ = rig.at_rest()
+    (tx, _, _), duration = rig.integrated()
+    assert 0.5 * 137.5e-6 * duration < x <= 1.1 * 137.5e-6 * duration, (x, duration)

@@ -208,8 +208,11 @@ class VelocityController:
 
     def _begin(self, mode, pattern, t):
         actions = []
-        if self.mode != 'idle' and self.mode != mode:
-            actions.append(Action('stop', None, f'{self.mode} -> {mode}'))
+        if self.mode == 'speed' and mode == 'shared':
+            # the board would take the program over the speed command, but the driver's
+            # watchdog, armed by the speed commands, would then stop it: stop first (a
+            # speed command replacing a program needs no stop)
+            actions.append(Action('stop', None, 'speed -> shared'))
         self.mode = mode
         self._pattern = pattern
         self._target = self.pose
