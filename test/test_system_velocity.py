@@ -47,6 +47,7 @@ DISCOVERY_TIMEOUT = 60.0
 RATE_PERIOD = 0.1      # s of simulation time between cmd_vel messages (10 Hz)
 TIMEOUT_S = 2.0        # the velocity node's cmd_vel_timeout_s in this rig
 CONTROL_PERIOD_S = 0.1
+LATENCY_S = 0.1        # s of simulation time a message may take to reach a busy node
 
 
 class Client(SystemClient):
@@ -236,7 +237,10 @@ def test_refused_twists_then_no_cmd_vel_stops_within_the_timeout(rig):
                                       for m in rig.status[n_status:]), 60.0)
     stop = next(m for m in rig.status[n_status:] if m.event == BoardStatus.EVENT_STOPPED)
     delay = stamp_s(stop.header.stamp) - t_last
-    assert TIMEOUT_S <= delay <= TIMEOUT_S + CONTROL_PERIOD_S, delay
+    # the node's own part, from the last message it got to the stop, is at most one odom
+    # period (test_planning_velocity.py pins it); here the message's way to the node
+    # counts too, up to LATENCY_S of simulation time on a loaded 2-core host
+    assert TIMEOUT_S <= delay <= TIMEOUT_S + CONTROL_PERIOD_S + LATENCY_S, delay
     _, _, psi = rig.at_rest()
     assert psi < -0.5e-3
 

@@ -214,7 +214,9 @@ def _demo(args, params, segments, plan, max_step, seconds, path_file, out, domai
         group.start_node('simulator', common + [
             '-p', f'real_time_factor:={args.real_time_factor}',
             '-p', f'publish_rate_hz:={DEMO_PUBLISH_RATE_HZ}',
-            '-p', f'leg_forces_rate_hz:={DEMO_LEG_FORCES_RATE_HZ}'])
+            '-p', f'leg_forces_rate_hz:={DEMO_LEG_FORCES_RATE_HZ}',
+            # the instantaneous twist: the odometry plot marks the samples at rest (stuck)
+            '-p', 'odom_twist_window_s:=0.0'])
         group.start_node('driver', common)
         group.start_node('planner', common + [
             '-p', f'speed_margin:={PLANNER_SPEED_MARGIN}',

@@ -101,8 +101,10 @@ class SimulatorNode(Node):
                                    get('steps_per_cycle'), pose,
                                    *(get(name) for name in _RATE_NAMES))
         self._apply_failed_motors(get('failed_motors'))
-        self._mean_twist = MeanTwist(get('odom_twist_window_s'), min(
-            float(omega_sl(self._params.platform, k)) for k in ('translation', 'rotation')))
+        window = get('odom_twist_window_s')
+        self._mean_twist = MeanTwist(window, min(
+            float(omega_sl(self._params.platform, k)) for k in ('translation', 'rotation'))
+        ) if window > 0.0 else None
         self._twist_reset = False
         self._rtf = get('real_time_factor')
         self._lock = threading.Lock()
@@ -155,8 +157,8 @@ class SimulatorNode(Node):
             '0 = as fast as possible', 0.0, 1000.0))
         self.declare_parameter('odom_twist_window_s', 0.5, double_descriptor(
             'the twist on odom is the mean velocity over this window of simulation time '
-            '(0 while the platform is at rest) [s] (read at start-up)', 0.001, 100.0,
-            read_only=True))
+            '(0 while the platform is at rest); 0 = the instantaneous velocity [s] (read '
+            'at start-up)', 0.0, 100.0, read_only=True))
         self.declare_parameter('motor_model', 'dc', ParameterDescriptor(
             description='what the simulated board drives: dc (voltage-driven DC motors, '
                         'Eq. 10-11) or ideal (ideal speed sources, as in Sec. 7.2) '
@@ -413,10 +415,13 @@ class SimulatorNode(Node):
         odom.header.stamp = stamp
         pos, ori = odom.pose.pose.position, odom.pose.pose.orientation
         pos.x, pos.y, ori.z, ori.w = x, y, qz, qw
-        if self._twist_reset:
-            self._twist_reset = False
-            self._mean_twist.clear()
-        vx, vy, wz = self._mean_twist.update(snap.t, (x, y, psi), snap.twist, snap.speeds)
+        if self._mean_twist is None:
+            vx, vy, wz = (float(v) for v in snap.twist)
+        else:
+            if self._twist_reset:
+                self._twist_reset = False
+                self._mean_twist.clear()
+            vx, vy, wz = self._mean_twist.update(snap.t, (x, y, psi), snap.twist, snap.speeds)
         odom.twist.twist.linear.x, odom.twist.twist.linear.y = vx, vy
         odom.twist.twist.angular.z = wz
         self._odom_pub.publish(odom)
