@@ -282,4 +282,6 @@ def test_a_command_above_the_limit_is_clamped_and_diagnosed(rig):
     assert rig.spin_until(clamped, 30.0) or clamped()
     x, _, _ = rig.at_rest()
     (tx, _, _), duration = rig.integrated()
-    assert 0.5 * 137.5e-6 * duration < x <= 1.1 * 137.5e-6 * duration, (x, duration)
+    # at most the fastest speed for the time it ran (the command's, plus the stop's way to
+    # the node and the coast on a loaded host), nowhere near the 2 mm of 1 mm/s
+    assert 0.5 * 137.5e-6 * duration < x <= 137.5e-6 * (duration + 0.5), (x, duration)
