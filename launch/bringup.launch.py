@@ -18,6 +18,9 @@ The launch arguments:
   ``vibrobot board-emulator --link`` prints).
 - ``params_file``: ROS 2 parameter file for every node (default: the
   installed ``config/platform.yaml``).
+
+With the simulator (which publishes ``/clock``) the driver and the planner
+run with ``use_sim_time``, so every node stamps /diagnostics on one clock.
 - ``pose_topic``: the external pose sensor's geometry_msgs/PoseStamped topic
   (hardware only).
 """
@@ -39,11 +42,13 @@ def _nodes(context):
         raise RuntimeError(f"backend:={backend!r} is not one of {', '.join(BACKENDS)}")
     params_file = context.launch_configurations['params_file'] or os.path.join(
         get_package_share_directory('vibrobot_ros'), 'config', 'platform.yaml')
+    # with the simulator (it publishes /clock) the other nodes run on simulation time
+    sim_time = {'use_sim_time': backend == 'sim'}
     nodes = [
         Node(package='vibrobot_ros', executable='driver', name='driver', output='screen',
-             parameters=[params_file]),
+             parameters=[params_file, sim_time]),
         Node(package='vibrobot_ros', executable='planner', name='planner', output='screen',
-             parameters=[params_file]),
+             parameters=[params_file, sim_time]),
     ]
     if backend == 'sim':
         nodes.append(Node(package='vibrobot_ros', executable='simulator', name='simulator',

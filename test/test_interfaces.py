@@ -5,7 +5,6 @@ import json
 import os
 import sys
 
-import numpy as np
 import pytest
 from tf2_msgs.msg import TFMessage
 from vibrobot_interfaces.action import FollowPath
@@ -86,16 +85,19 @@ def test_constants():
     assert (PathSegment.TRANSLATE, PathSegment.ROTATE) == (0, 1)
 
 
-def test_fixed_arrays():
-    value = MotorCommand().value
-    assert isinstance(value, np.ndarray) and value.dtype == np.float64
-    assert value.shape == (3,)
+def test_command_arrays_are_unbounded_and_the_status_arrays_fixed():
+    # the length of a command array travels with the message (a receiver checks it)
+    for msg, field in ((MotorCommand(), 'value'), (MotorCommand(), 'sin_term'),
+                       (MotorCommand(), 'cos_term'), (MotorBlock(), 'omega')):
+        assert len(getattr(msg, field)) == 0, field
+    assert len(MotorCommand(value=[1.0, 2.0]).value) == 2
+    assert BoardStatus().speed.shape == (3,)
     forces = LegForces()
     assert forces.normal.shape == (3,) and len(forces.friction) == 3
     assert list(forces.sliding) == [False, False, False]
     # Kilted skips field checks unless asked: the nodes must validate inputs themselves.
     with pytest.raises(AssertionError):
-        MotorCommand(value=[1.0, 2.0], check_fields=True)
+        LegForces(normal=[1.0, 2.0], check_fields=True)
 
 
 def test_tf_message_matches_upstream():

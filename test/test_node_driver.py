@@ -48,11 +48,6 @@ W = 10218.0 * RPM            # the paper's D/F translation (Sec. 7.2)
 W_ROT = 9300.0 * RPM
 VG = gravity_compensation_voltage(PARAMS)
 TIMEOUT = 20.0               # s, wall: discovery and waits on a busy 2-core machine
-# What a float64[3] set to 2 values usually carries in its third entry: Kilted's
-# serializer (no field checks unless ROS_PYTHON_CHECK_FIELDS=1) reads 8 bytes past the
-# 2-element numpy buffer.  Those bytes are whatever the heap holds, so the tests send
-# this value instead of a short array, to be the same on every run.
-SHORT_ARRAY_GARBAGE = 1.6e-322
 # The helper keeps every message even when it spins late (a loaded machine).
 RECORD_QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
 
@@ -320,7 +315,7 @@ def extra_bytes():
 
 
 def with_nan(field, i, mode=MotorCommand.VOLTAGE):
-    msg = command(mode, [0.0, 0.0, 0.0])
+    msg = command(mode, [0.0, 0.0, 0.0], [0.0, 0.0, 0.0], [0.0, 0.0, 0.0])
     getattr(msg, field)[i] = math.nan
     return msg
 
@@ -329,11 +324,14 @@ BAD_COMMANDS = {
     'nan value': (with_nan('value', 0), ("'value[0]'", 'finite')),
     'inf speed': (omega(0.0, 0.0, math.inf), ("'value[2]'", 'finite')),
     'nan sin_term': (with_nan('sin_term', 1), ("'sin_term[1]'", 'finite')),
-    'value with 2 entries': (omega(-W_ROT, W_ROT, SHORT_ARRAY_GARBAGE),
-                             ("'value[2]'", 'subnormal')),
+    'value with 2 entries': (command(MotorCommand.OMEGA, [-W_ROT, W_ROT]),
+                             ("'value'", 'got 2')),
+    'value with 4 entries': (command(MotorCommand.OMEGA, [-W_ROT, W_ROT, 0.0, 0.0]),
+                             ("'value'", 'got 4')),
+    'value empty': (command(MotorCommand.OMEGA, []), ("'value'", 'got 0')),
     'sin_term with 2 entries': (
-        volts([1.0, 0.0, -1.0], sin_term=[0.1, 0.1, SHORT_ARRAY_GARBAGE]),
-        ("'sin_term[2]'", 'subnormal')),
+        volts([1.0, 0.0, -1.0], sin_term=[0.1, 0.1]),
+        ("'sin_term'", 'got 2')),
     'truncated bytes': (truncated(), ('do not decode',)),
     'a float64 too many': (extra_bytes(), ('bytes after the last field',)),
     'mode 7': (command(7, [0.0, 0.0, 0.0]), ("'mode'",)),
@@ -428,8 +426,10 @@ BAD_PROGRAMS = {
     'stop_phase nan': (program(2, block((-W, 0.0, W), 5, math.nan)), ('stop_phase', 'finite')),
     'nan speed': (program(2, block((-W, math.nan, W), 5)), ('blocks[0]', 'omega[1]', 'finite')),
     'no motor running': (program(2, block((0.0, 0.0, 0.0), 5)), ('every motor speed is 0',)),
-    'omega with 2 entries': (program(2, block((-W, W, SHORT_ARRAY_GARBAGE), 5)),
-                             ('blocks[0].omega', 'subnormal')),
+    'omega with 2 entries': (program(2, block((-W, W), 5)),
+                             ('blocks[0]', 'omega', 'got 2')),
+    'omega with 4 entries': (program(2, block((-W, 0.0, W, 0.0), 5)),
+                             ('blocks[0]', 'omega', 'got 4')),
     'open-ended block before another': (
         program(2, block((-W, 0.0, W), 0), block((-W, 0.0, W), 5)),
         ('blocks[0]', 'not the last block')),

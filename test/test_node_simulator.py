@@ -50,11 +50,6 @@ W = 10218.0 * RPM            # the paper's locomotion example (Sec. 7.2), a D/F 
 W_ROT = 9300.0 * RPM         # a rotation below the omega_hop margin
 VG = gravity_compensation_voltage(PARAMS)   # (R / k_T) m g r: cancels Eq. 11's gravity term
 TIMEOUT = 30.0               # s, wall: discovery and waits on a busy 2-core machine
-# What a float64[3] set to 2 values usually carries in its third entry: Kilted's
-# serializer (no field checks unless ROS_PYTHON_CHECK_FIELDS=1) reads 8 bytes past the
-# 2-element numpy buffer.  Those bytes are whatever the heap holds, so the tests send
-# this value instead of a short array, to be the same on every run.
-SHORT_ARRAY_GARBAGE = 1.6e-322
 # The helper keeps every message even when it spins late (a loaded machine).
 RECORD_QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
 
@@ -231,7 +226,7 @@ def test_parameters_are_declared_with_descriptors(make):
     assert node.get_parameter('real_time_factor').value == 0.0
     assert node.get_parameter('motor_model').value == 'dc'
     assert node.get_parameter('failed_motors').value == ''
-    assert node.get_parameter('publish_clock').value is False
+    assert node.get_parameter('publish_clock').value is True    # /clock on by default
     assert node.get_parameter('steps_per_cycle').value == 24
     assert list(node.get_parameter('initial_pose').value) == [0.0, 0.0, 0.0]
     for name in ('motor_model', 'initial_pose', 'publish_clock', 'steps_per_cycle'):
@@ -528,16 +523,17 @@ def test_refused_input_is_reported_and_the_node_runs_on(make):
     whole_program = serialize_message(program_msg(2, block_msg((-W, 0.0, W), 5)))
 
     def nan_command():
-        msg = MotorCommand(mode=MotorCommand.OMEGA)
-        msg.value[1] = math.nan
-        return msg
+        return MotorCommand(mode=MotorCommand.OMEGA, value=[0.0, math.nan, 0.0])
 
     cases = [
         ('truncated MotorCommand bytes', h.command_pub, whole_command[:-12],
          ('do not decode',)),
         ('MotorCommand value with 2 entries', h.command_pub,
-         MotorCommand(mode=MotorCommand.OMEGA, value=[-W_ROT, W_ROT, SHORT_ARRAY_GARBAGE]),
-         ("'value[2]'", 'subnormal')),
+         MotorCommand(mode=MotorCommand.OMEGA, value=[-W_ROT, W_ROT]),
+         ("'value'", 'got 2')),
+        ('MotorCommand value with 4 entries', h.command_pub,
+         MotorCommand(mode=MotorCommand.OMEGA, value=[-W_ROT, W_ROT, W_ROT, 0.0]),
+         ("'value'", 'got 4')),
         ('NaN speed', h.command_pub, nan_command(), ("'value[1]'", 'finite')),
         ('mode 7', h.command_pub, MotorCommand(mode=7), ("'mode'",)),
         ('angle term in OMEGA mode', h.command_pub,
@@ -554,8 +550,8 @@ def test_refused_input_is_reported_and_the_node_runs_on(make):
         ('NaN in a block', h.program_pub, program_msg(2, block_msg((-W, math.nan, W), 5)),
          ('blocks[0]', 'finite')),
         ('omega with 2 entries', h.program_pub,
-         program_msg(2, block_msg((-W_ROT, W_ROT, SHORT_ARRAY_GARBAGE), 5)),
-         ('blocks[0].omega', 'subnormal')),
+         program_msg(2, block_msg((-W_ROT, W_ROT), 5)),
+         ('blocks[0]', 'omega', 'got 2')),
         ('stop_phase out of range', h.program_pub,
          program_msg(2, block_msg((-W, 0.0, W), 5, 7.0)), ('stop_phase', 'out of range')),
         ('rotation beyond hopping', h.program_pub,
@@ -653,11 +649,11 @@ def test_pause_stops_simulation_time_and_resume_goes_on(make):
     h.wait_sim_time(t_paused + 0.1)
 
 
-def test_clock_is_published_with_publish_clock_only(make):
-    h = make()
+def test_clock_is_published_by_default_and_off_with_publish_clock_false(make):
+    h = make(publish_clock=False)
     assert h.helper.count_publishers('/clock') == 0
     h.close()
-    h = make(publish_clock=True)
+    h = make()
     clock = []
     h.helper.create_subscription(Clock, '/clock', clock.append, RECORD_QOS)
     assert h.spin_until(lambda: len(clock) > 20)

@@ -69,7 +69,7 @@ class Client(SystemClient):
     def stop(self):
         """Stop commanding and send zeros; wait until the board is idle and the motors rest."""
         self.command = None
-        self.pub.publish(MotorCommand(mode=MotorCommand.OMEGA))
+        self.pub.publish(MotorCommand(mode=MotorCommand.OMEGA, value=[0.0, 0.0, 0.0]))
         assert self.spin_until(lambda: self.status and self.status[-1].state in (
             BoardStatus.STATE_IDLE, BoardStatus.STATE_FAULT) and self.joints and not any(
             self.joints[-1].velocity), 20.0)

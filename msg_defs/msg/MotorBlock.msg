@@ -8,8 +8,8 @@
 # rest the next block starts.
 
 uint32 block_id           # the sender's id of the block (reported back in BoardStatus)
-float64[3] omega          # signed speeds of D, E, F [rad/s] (positive counterclockwise);
-                          # at least one nonzero
+float64[] omega           # signed speeds of D, E, F [rad/s] (positive counterclockwise);
+                          # exactly 3 entries, at least one nonzero
 uint32 revolutions        # whole revolutions of the reference motor after the release;
                           # 0 = run until stopped or replaced (last block only)
 float64 stop_phase        # the reference motor's phase s*theta mod 2 pi at which the block

@@ -17,13 +17,16 @@ uint8 OMEGA=1             # `value` holds motor speeds [rad/s], signed by sense 
                           # base_link): the board's speed loop and phase lock hold them
 
 uint8 mode                # VOLTAGE or OMEGA
-float64[3] value          # per motor, order D, E, F: volts [V] (VOLTAGE) or rad/s (OMEGA)
+float64[] value           # per motor, order D, E, F: volts [V] (VOLTAGE) or rad/s (OMEGA);
+                          # exactly 3 entries (the length travels with the message, as in
+                          # sensor_msgs/JointState: a receiver refuses any other length)
 
 # Angle-locked voltage terms [V], VOLTAGE mode only (all 0 in OMEGA mode, where the board
 # adds its own gravity compensation). Motor i is driven at value[i] + sin_term[i] *
 # sin(theta_i) + cos_term[i] * cos(theta_i), where theta_i is its shaft angle (the
 # joint_states position; 0 = eccentric mass at its lowest point, Eq. 11), applied by the
 # board from its angle sensor at its PWM rate. sin_term = (R / k_T) m g r cancels Eq. 11's
-# gravity torque. All 0: plain voltages.
-float64[3] sin_term
-float64[3] cos_term
+# gravity torque. All 0: plain voltages. Each holds 3 entries (D, E, F), or none at all,
+# which means all 0.
+float64[] sin_term
+float64[] cos_term

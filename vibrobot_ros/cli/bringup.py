@@ -7,8 +7,10 @@ planner and either the simulator (``sim``) or the hardware bridge
 parameter file, and keeps them running until Ctrl-C (or SIGTERM), when it
 stops them (each commands 0 V / zero speed on the way out).  Swapping the
 simulator for the robot is this one argument; the driver and the planner are
-the same.  If a node exits on its own, the others are stopped, the node and
-the last line of its log are named, and the exit status is 1.
+the same.  With the simulator, which publishes ``/clock``, the driver and
+the planner run with ``use_sim_time``.  If a node exits on its own, the
+others are stopped, the node and the last line of its log are named, and
+the exit status is 1.
 """
 
 import os
@@ -59,7 +61,10 @@ def run(args, params):
     try:
         backend = BACKENDS[args.backend]
         extra = ['-p', f'port:={args.port}'] if args.backend == 'hardware' else []
-        for name, more in ((backend, extra), ('driver', []), ('planner', [])):
+        # with the simulator every other node runs on its /clock, so that stamps
+        # (/diagnostics above all) and timers agree; the robot has no /clock
+        sim_time = ['-p', 'use_sim_time:=true'] if args.backend == 'sim' else []
+        for name, more in ((backend, extra), ('driver', sim_time), ('planner', sim_time)):
             group.start_node(name, ['--params-file', params_file, *more])
         print(f'vibrobot bringup: {backend}, driver, planner running (logs in {log_dir}); '
               'Ctrl-C stops them', flush=True)

@@ -9,9 +9,7 @@ received message is checked here field by field; a failed check is a reason
 in words naming the field.
 """
 
-from rclpy.serialization import deserialize_message, serialize_message
-
-from .common import seconds_of, stamp_from_seconds, subnormal_reason
+from .common import decode_message, seconds_of, stamp_from_seconds
 from ..board.program import Block, MAX_BLOCKS, Program
 from ..board.status import BoardStatus
 
@@ -67,11 +65,7 @@ def program_from_msg(msg):
             omega = list(b.omega)
         except TypeError:
             return None, None, f'blocks[{k}].omega must be 3 numbers (D, E, F)'
-        tiny = subnormal_reason(((f'blocks[{k}].omega', omega[:3]),)) if len(omega) == 3 \
-            and all(isinstance(w, float) for w in omega) else ''
-        if tiny:
-            return None, None, tiny
-        try:
+        try:   # omega is unbounded (float64[]): Block refuses any length but 3, by name
             blocks.append(Block(tuple(omega), b.revolutions, b.stop_phase, b.block_id))
         except (TypeError, ValueError) as exc:
             return None, None, f'blocks[{k}]: {exc}'
@@ -86,18 +80,12 @@ def decode_program(data):
     """
     Decode serialized StepProgram bytes; return ``(msg, '')`` or ``(None, reason)``.
 
-    Nodes subscribe raw and decode here, so that bytes which do not convert
-    are refused with a reason instead of raising inside the executor.
+    Nodes subscribe raw and decode here (:func:`~.common.decode_message`), so
+    that bytes which do not convert are refused with a reason instead of
+    raising inside the executor.
     """
     _, _, StepProgram = _message_types()
-    try:
-        msg = deserialize_message(data, StepProgram)
-    except Exception:  # noqa: BLE001 -- RMWError, TypeError (seen), ...: refused, never raised
-        return None, f'{len(data)} bytes do not decode as a StepProgram'
-    extra = len(data) - len(serialize_message(msg))
-    if extra >= 8:
-        return None, f'{extra} bytes after the last field of a StepProgram'
-    return msg, ''
+    return decode_message(data, StepProgram)
 
 
 def status_to_msg(status, msg=None):

@@ -7,9 +7,11 @@ Utilities shared by the vibrobot_ros nodes (rclpy adapters over the core).
   returns the validated :class:`vibrobot_ros.params.Params`.
 - :func:`params_from_node` reads them back; :func:`check_platform_update`
   validates a proposed parameter change (for an on-set callback).
-- :func:`validate_motor_command` checks a received ``MotorCommand``.  Kilted's
-  generated messages do not check field types by default, so a ``float64[3]``
-  may arrive with the wrong length or non-numbers from a careless publisher.
+- :func:`check_motor_command` decodes and checks a received ``MotorCommand``.
+  Kilted's generated messages do not check field types by default, so an
+  array may arrive with the wrong length or non-numbers from a careless
+  publisher; the arrays are unbounded (``float64[]``) so that the length
+  arrives with them and a wrong one is refused by name.
 """
 
 import gc
@@ -24,6 +26,7 @@ from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, Paramete
 import rclpy
 from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.logging import get_logger
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message, serialize_message
 from rclpy.signals import SignalHandlerOptions
@@ -32,10 +35,11 @@ from ..params import load_params, PARAMETER_SCHEMA, params_from_mapping
 
 __all__ = [
     'DEFAULT_QOS', 'MOTOR_NAMES', 'STATUS_QOS', 'RANGE_HIGH_FINITE', 'check_platform_update',
-    'board_config_from_node', 'check_board_update', 'command_limit_reason',
-    'decode_motor_command', 'declare_board_parameters', 'declare_platform_parameters',
+    'board_config_from_node', 'check_board_update', 'check_motor_command',
+    'decode_message', 'decode_motor_command', 'declare_board_parameters', 'InputGuard',
+    'declare_platform_parameters',
     'double_descriptor', 'params_from_node',
-    'run_until_signal', 'seconds_of', 'stamp_from_seconds', 'StopRequest', 'subnormal_reason',
+    'run_until_signal', 'seconds_of', 'stamp_from_seconds', 'StopRequest',
     'validate_angle_terms',
     'validate_motor_command', 'yaw_of',
 ]
@@ -214,15 +218,24 @@ def validate_motor_command(msg, expected_mode=None):
     return True, '', values
 
 
-def _float3(msg, field):
-    """Return (float array (3,), '') for a field of 3 finite numbers, else (None, reason)."""
+def _float3(msg, field, empty_is_zero=False):
+    """
+    Return (float array (3,), '') for a field of 3 finite numbers, else (None, reason).
+
+    The command arrays are unbounded (``float64[]``, the length travels with
+    the message), so any other length is refused with the length named;
+    ``empty_is_zero``: an empty field stands for three zeros.
+    """
     raw = getattr(msg, field, None)
     try:
         items = list(raw)
     except TypeError:
         return None, f"field '{field}' must be a sequence of 3 numbers, got {raw!r}"
+    if not items and empty_is_zero:
+        return np.zeros(3), ''
     if len(items) != 3:
-        return None, f"field '{field}' must have 3 entries (D, E, F), got {len(items)}"
+        return None, (f"field '{field}' must have 3 entries (D, E, F), got {len(items)}"
+                      + (' (or none: all 0)' if empty_is_zero else ''))
     for i, item in enumerate(items):
         if isinstance(item, (bool, np.bool_)) or not isinstance(
                 item, (int, float, np.integer, np.floating)):
@@ -236,62 +249,18 @@ def _float3(msg, field):
     return values, ''
 
 
-def subnormal_reason(arrays):
-    """
-    Return a reason naming the first subnormal entry of ``arrays`` ((field, array) pairs), or ''.
-
-    A Kilted publisher given fewer than 3 values skips its field checks and
-    the serializer reads past the array: the missing entries usually arrive
-    as subnormal numbers, which no real command holds.
-    """
-    for field, array in arrays:
-        array = np.asarray(array, dtype=float)
-        tiny = np.flatnonzero((array != 0.0) & (np.abs(array) < np.finfo(float).tiny))
-        if tiny.size:
-            i = int(tiny[0])
-            return (f"field '{field}[{i}]' = {array[i]!r} is subnormal: garbage from a "
-                    'publisher that set fewer than 3 values? (Kilted skips field checks '
-                    'unless ROS_PYTHON_CHECK_FIELDS=1)')
-    return ''
-
-
-def command_limit_reason(values, sin_term, cos_term, limit, unit):
-    """
-    Return why checked command arrays are refused, or '' if they are accepted.
-
-    Refused: a subnormal entry (:func:`subnormal_reason`), |value| above
-    ``limit`` [``unit``], and, for voltages (``unit`` 'V'), a peak
-    |value| + hypot(sin_term, cos_term) above ``limit``.
-    """
-    tiny = subnormal_reason((('value', values), ('sin_term', sin_term),
-                             ('cos_term', cos_term)))
-    if tiny:
-        return tiny
-    worst = int(np.argmax(np.abs(values)))
-    if abs(values[worst]) > limit:
-        return (f"field 'value[{worst}]' = {values[worst]:g} {unit} exceeds the limit "
-                f'{limit:g} {unit}')
-    if unit == 'V':
-        peak = np.abs(values) + np.hypot(sin_term, cos_term)
-        i = int(np.argmax(peak))
-        if peak[i] > limit:
-            return (f"fields 'value[{i}]', 'sin_term[{i}]', 'cos_term[{i}]' give a peak "
-                    f'voltage {peak[i]:g} V above the limit {limit:g} V')
-    return ''
-
-
 def validate_angle_terms(msg):
     """
     Check the angle-locked terms of a MotorCommand; return ``(ok, reason, sin_term, cos_term)``.
 
-    ``sin_term`` and ``cos_term`` must each hold 3 finite numbers [V]; in
-    OMEGA mode they must be 0 (they are voltages).  Call after
-    :func:`validate_motor_command` accepted the message.  On failure the
-    arrays are None and ``reason`` names the field.
+    ``sin_term`` and ``cos_term`` must each hold 3 finite numbers [V], or be
+    empty (all 0); in OMEGA mode they must be 0 (they are voltages).  Call
+    after :func:`validate_motor_command` accepted the message.  On failure
+    the arrays are None and ``reason`` names the field.
     """
     terms = []
     for field in ('sin_term', 'cos_term'):
-        values, reason = _float3(msg, field)
+        values, reason = _float3(msg, field, empty_is_zero=True)
         if values is None:
             return False, reason, None, None
         if int(msg.mode) == 1 and np.any(values != 0.0):
@@ -305,23 +274,130 @@ def decode_motor_command(data):
     """
     Decode serialized MotorCommand bytes; return ``(msg, '')`` or ``(None, reason)``.
 
-    Nodes subscribe raw and decode here, so that bytes which do not convert
-    (a short array or a truncated message from a publisher without field
-    checks) are rejected with a reason instead of raising inside the executor,
-    which would stop the node; a whole float64 of extra bytes is refused too.
+    Nodes subscribe raw and decode here (:func:`decode_message`), so that
+    bytes which do not convert (a truncated message, random bytes) are
+    rejected with a reason instead of raising inside the executor, which
+    would stop the node.
     """
     from vibrobot_interfaces.msg import MotorCommand
+    return decode_message(data, MotorCommand)
+
+
+def check_motor_command(data):
+    """
+    Decode and check raw MotorCommand bytes: ``(msg, values, sin_term, cos_term, '')``.
+
+    The one check of a received command that the driver, the simulator's
+    board and the hardware bridge share: it decodes
+    (:func:`decode_motor_command`), then checks the mode and the lengths
+    and values of the arrays (:func:`validate_motor_command`,
+    :func:`validate_angle_terms`); the arrays come back as float arrays of
+    shape (3,) (empty angle terms as zeros).  On failure it returns
+    ``(None, None, None, None, reason)``, the reason naming the field (and
+    the length it had).  Limits (voltage, speeds) are the caller's.
+    """
+    msg, reason = decode_motor_command(data)
+    if msg is None:
+        return None, None, None, None, reason
+    ok, reason, values = validate_motor_command(msg)
+    if not ok:
+        return None, None, None, None, reason
+    ok, reason, sin_term, cos_term = validate_angle_terms(msg)
+    if not ok:
+        return None, None, None, None, reason
+    return msg, values, sin_term, cos_term, ''
+
+
+def decode_message(data, msg_type):
+    """
+    Decode serialized bytes of ``msg_type``; return ``(msg, '')`` or ``(None, reason)``.
+
+    Never raises: bytes that do not convert (truncated, random, of another
+    type) are a reason, and so is a whole float64 (8 bytes) or more after
+    the last field (a few bytes could be padding).
+    """
+    name = getattr(msg_type, '__name__', str(msg_type))
     try:
-        msg = deserialize_message(data, MotorCommand)
+        msg = deserialize_message(bytes(data), msg_type)
+        extra = len(data) - len(serialize_message(msg))
     except Exception:  # noqa: BLE001 -- RMWError; TypeError seen ('Unable to convert
         # function return value'): any bytes that do not decode are refused, never raised
-        return None, (f"{len(data)} bytes do not decode; field 'value' (and 'sin_term', "
-                      "'cos_term') must be float64[3] (3 entries, D, E, F)")
-    extra = len(data) - len(serialize_message(msg))
-    if extra >= 8:  # a few bytes could be padding; a whole float64 is not
-        return None, (f'{extra} bytes after the last field (more than 3 entries?); field '
-                      "'value' (and 'sin_term', 'cos_term') must be float64[3]")
+        return None, f'{len(data)} bytes do not decode as a {name}'
+    if extra >= 8:
+        return None, f'{extra} bytes after the last field of a {name}'
     return msg, ''
+
+
+class InputGuard:
+    """
+    Raw subscriptions that decode here and refuse what does not decode or makes a callback raise.
+
+    ``subscribe(msg_type, topic, callback, qos)`` subscribes raw and calls
+    ``callback(msg)`` with the decoded message; bytes that do not decode
+    (:func:`decode_message`) and any exception the callback raises are a
+    refusal: counted per topic (:attr:`refused`), warned about (throttled),
+    and handed to ``on_refusal(topic, reason)`` if given (a node that
+    already reports refusals).  Without ``on_refusal`` the guard reports on
+    ``/diagnostics`` itself (``<node>: inputs``, ``refused <topic>`` per
+    topic): at once on the first refusal, then at 1 Hz.  The node runs on.
+    """
+
+    def __init__(self, node, on_refusal=None):
+        self.node = node
+        self.refused = {}
+        self.last_reason = ''
+        self._on_refusal = on_refusal
+        self._diag_pub = self._diag_timer = None
+
+    def subscribe(self, msg_type, topic, callback, qos):
+        """Create a raw subscription that decodes into ``callback(msg)`` (see the class doc)."""
+        def raw_callback(data):
+            msg, reason = decode_message(data, msg_type)
+            if msg is None:
+                self.refuse(topic, reason)
+                return
+            try:
+                callback(msg)
+            except Exception as exc:  # noqa: BLE001 -- bad input must not stop the node
+                self.refuse(topic, f'{type(exc).__name__} in its callback: {exc}')
+        return self.node.create_subscription(msg_type, topic, raw_callback, qos, raw=True)
+
+    def refuse(self, topic, reason):
+        """Count and report a refused input."""
+        self.refused[topic] = self.refused.get(topic, 0) + 1
+        self.last_reason = f'{topic}: {reason}'
+        self.node.get_logger().warning(f'refused a message on {topic}: {reason}',
+                                       throttle_duration_sec=1.0)
+        if self._on_refusal is not None:
+            self._on_refusal(topic, reason)
+            return
+        if self._diag_pub is None:
+            from diagnostic_msgs.msg import DiagnosticArray
+            self._diag_pub = self.node.create_publisher(DiagnosticArray, '/diagnostics',
+                                                        DEFAULT_QOS)
+            self._diag_timer = self.node.create_timer(1.0, self.publish_diagnostics)
+            self.publish_diagnostics()
+
+    def diagnostic_values(self):
+        """Return ``[KeyValue('refused <topic>', n), ...]``."""
+        from diagnostic_msgs.msg import KeyValue
+        return [KeyValue(key=f'refused {topic}', value=str(n))
+                for topic, n in sorted(self.refused.items())]
+
+    def publish_diagnostics(self):
+        """Publish the refusal counts (``<node>: inputs``, level WARN once any)."""
+        from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+        status = DiagnosticStatus(
+            level=DiagnosticStatus.WARN if self.refused else DiagnosticStatus.OK,
+            name=f'{self.node.get_name()}: inputs',
+            message=f'last refused {self.last_reason}' if self.refused else 'ok',
+            hardware_id=self.node.get_name(), values=self.diagnostic_values())
+        msg = DiagnosticArray(status=[status])
+        msg.header.stamp = self.node.get_clock().now().to_msg()
+        try:
+            self._diag_pub.publish(msg)
+        except Exception:  # noqa: BLE001 -- context shut down under us
+            pass
 
 
 def yaw_of(q):
@@ -362,17 +438,20 @@ def run_until_signal(make_node, name, on_stop=None, args=None):
     """
     Run the node ``make_node()`` builds until SIGINT/SIGTERM; return the exit status.
 
-    rclpy's own signal handler would shut the context down before a node could
-    send its last command, so rclpy installs none: SIGINT and SIGTERM set a
-    flag that the spin loop checks at least every 0.1 s; then ``on_stop(node)``
-    runs (best effort: e.g. 0 V to the motors), the node is destroyed and rclpy
-    shuts down.  Exit status 0, or 2 with a one-line message for invalid
-    parameters at start-up (``name`` names the program in it).
+    The one main loop of every node.  rclpy's own signal handler would shut
+    the context down before a node could send its last command (and raise
+    KeyboardInterrupt wherever Python happens to be), so rclpy installs none:
+    SIGINT and SIGTERM set a flag that the spin loop checks at least every
+    0.1 s, and a second signal (a terminal under ``ros2 launch`` sends two)
+    only sets it again.  Then ``on_stop(node)`` runs (best effort: e.g. 0 V
+    to the motors), the node is destroyed, rclpy shuts down and the node
+    logs ``finished cleanly``.  Exit status 0, or 2 with a one-line message
+    for invalid parameters at start-up (``name`` names the program in it).
     """
-    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     stop = StopRequest()
     signal.signal(signal.SIGINT, stop)
     signal.signal(signal.SIGTERM, stop)
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     node = None
     executor = None
     status = 0
@@ -393,14 +472,22 @@ def run_until_signal(make_node, name, on_stop=None, args=None):
               file=sys.stderr, flush=True)
         status = 2
     finally:
+        logger = node.get_logger() if node is not None else get_logger(name)
         if node is not None and on_stop is not None:
             try:
                 on_stop(node)
-            except Exception:  # noqa: BLE001 -- best effort: the context may be gone
-                pass
+            except Exception as exc:  # noqa: BLE001 -- best effort: the context may be gone
+                logger.warning(f'stopping: {exc!r}')
         if executor is not None:
             executor.shutdown()
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
+        if status == 0:
+            why = signal.Signals(stop.signum).name if stop.signum else 'shutdown'
+            logger.info(f'{why}: finished cleanly')
+        # Done: a signal that comes late (the second of two) must not kill the interpreter
+        # while it finalizes, which puts back the default handlers -- but not over SIG_IGN.
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+        signal.signal(signal.SIGTERM, signal.SIG_IGN)
     return status

@@ -12,8 +12,9 @@ gate in front of it, the same for both:
 
 - subscribes ``motor_command`` (vibrobot_interfaces/MotorCommand, VOLTAGE or
   OMEGA), checks it -- it decodes the bytes itself, so a message that does
-  not decode is refused rather than dropped; mode, 3 finite values, no
-  subnormal garbage, angle terms only in VOLTAGE mode, the voltage limit
+  not decode is refused rather than dropped; mode, exactly 3 finite values
+  (the arrays are unbounded, so a wrong length is refused by name), angle
+  terms (3 or none) only in VOLTAGE mode, the voltage limit
   (peak, terms included) and the speed limits (``board.speed_margin`` below
   omega_tip for a translation, omega_hop for a rotation, Eq. 29-33, also
   through a voltage's steady speed, Eq. 11) -- and forwards it unchanged on
@@ -43,9 +44,8 @@ from vibrobot_interfaces.srv import LoadProgram
 
 from .board_messages import program_from_msg, status_from_msg
 from .common import (
-    check_board_update, check_platform_update, declare_board_parameters,
-    declare_platform_parameters, decode_motor_command, DEFAULT_QOS, double_descriptor,
-    run_until_signal, subnormal_reason, validate_angle_terms, validate_motor_command,
+    check_board_update, check_motor_command, check_platform_update, declare_board_parameters,
+    declare_platform_parameters, DEFAULT_QOS, double_descriptor, InputGuard, run_until_signal,
 )
 from ..board.limits import SpeedLimits
 from ..board.status import EV_FAULT, EV_REJECTED, FAULTS, STATES
@@ -78,7 +78,9 @@ class DriverNode(Node):
         self._diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', DEFAULT_QOS)
         self._command_sub = self.create_subscription(
             MotorCommand, 'motor_command', self.motor_command_callback, DEFAULT_QOS, raw=True)
-        self._status_sub = self.create_subscription(
+        # raw, decoded by the guard: a status that does not decode is refused and counted
+        self._inputs = InputGuard(self, on_refusal=self._refuse)
+        self._status_sub = self._inputs.subscribe(
             BoardStatus, 'board/status', self.board_status_callback, 100)
         self._load_srv = self.create_service(LoadProgram, 'load_program',
                                              self.load_program_callback)
@@ -114,27 +116,20 @@ class DriverNode(Node):
         self._timeout = self.get_parameter('command_timeout_s').value
 
     # -- commands ----------------------------------------------------------------------
-    def check_command(self, msg):
-        """Return '' if a decoded MotorCommand may go to the board, else the reason."""
-        ok, reason, values = validate_motor_command(msg)
-        if not ok:
-            return reason
-        ok, reason, sin_term, cos_term = validate_angle_terms(msg)
-        if not ok:
-            return reason
-        tiny = subnormal_reason((('value', values), ('sin_term', sin_term),
-                                 ('cos_term', cos_term)))
-        if tiny:
-            return tiny
+    def check_command(self, data):
+        """Return ``(msg, '')`` if raw MotorCommand bytes may go to the board, else (None, why)."""
+        msg, values, sin_term, cos_term, reason = check_motor_command(data)
+        if reason:
+            return None, reason
         if msg.mode == MotorCommand.VOLTAGE:
-            return self._limits.voltages_reason(values, sin_term, cos_term)
-        return self._limits.speeds_reason(values)
+            reason = self._limits.voltages_reason(values, sin_term, cos_term)
+        else:
+            reason = self._limits.speeds_reason(values)
+        return (None, reason) if reason else (msg, '')
 
     def motor_command_callback(self, data):
         """Check a MotorCommand (raw bytes) and forward it to the board."""
-        msg, reason = decode_motor_command(data)
-        if msg is not None:
-            reason = self.check_command(msg)
+        msg, reason = self.check_command(data)
         if reason:
             self._refuse('motor_command', reason)
             return
@@ -172,7 +167,9 @@ class DriverNode(Node):
 
     def stop_board(self):
         """Send the board a stop (0 V) now."""
-        self._command_pub.publish(MotorCommand(mode=MotorCommand.VOLTAGE))
+        zeros = [0.0, 0.0, 0.0]
+        self._command_pub.publish(MotorCommand(mode=MotorCommand.VOLTAGE, value=zeros,
+                                               sin_term=zeros, cos_term=zeros))
 
     def _watchdog_callback(self):
         if self._last_command is None or self._timeout <= 0.0:

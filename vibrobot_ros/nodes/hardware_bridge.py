@@ -13,8 +13,8 @@ which one runs:
 
 - subscribes ``board/motor_command`` (vibrobot_interfaces/MotorCommand,
   VOLTAGE or OMEGA) and ``board/program`` (vibrobot_interfaces/StepProgram),
-  raw: decoded and checked with the shared helpers (fields, no subnormal
-  garbage, angle terms only in VOLTAGE mode) and held to the board's limits
+  raw: decoded and checked with the shared helpers (fields, exactly 3
+  entries per array, angle terms only in VOLTAGE mode) and held to the board's limits
   (``board.voltage_limit``, ``board.speed_margin``); a refusal is logged
   (throttled) and reported on ``board/status`` (event REJECTED), the node
   runs on.  What passes goes to the board over the serial protocol of
@@ -63,10 +63,9 @@ from vibrobot_interfaces.msg import BoardStatus, MotorCommand, StepProgram
 
 from .board_messages import decode_program, program_from_msg, status_to_msg
 from .common import (
-    check_board_update, check_platform_update, declare_board_parameters,
-    declare_platform_parameters, decode_motor_command, DEFAULT_QOS, double_descriptor,
-    MOTOR_NAMES, run_until_signal, seconds_of, STATUS_QOS, subnormal_reason, validate_angle_terms,
-    validate_motor_command, yaw_of,
+    check_board_update, check_motor_command, check_platform_update, declare_board_parameters,
+    declare_platform_parameters, DEFAULT_QOS, double_descriptor, InputGuard, MOTOR_NAMES,
+    run_until_signal, seconds_of, STATUS_QOS, yaw_of,
 )
 from ..hardware.bridge import body_twist, BridgeCore, SPEED_SOURCES
 from ..hardware.serial_backend import SerialBackend
@@ -110,7 +109,10 @@ class HardwareBridgeNode(Node):
             raw=True)
         self._program_sub = self.create_subscription(
             StepProgram, 'board/program', self.program_callback, DEFAULT_QOS, raw=True)
-        self._pose_sub = self.create_subscription(
+        # raw, decoded by the guard: a pose that does not decode or is refused is counted
+        # on /diagnostics ('hardware_bridge: inputs')
+        self._inputs = InputGuard(self)
+        self._pose_sub = self._inputs.subscribe(
             POSE_TYPES[s['pose_type']], s['pose_topic'], self.pose_callback, DEFAULT_QOS)
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.add_post_set_parameters_callback(self._post_set_parameters)
@@ -206,14 +208,7 @@ class HardwareBridgeNode(Node):
 
     def motor_command_callback(self, data):
         """Check a MotorCommand (raw bytes) and queue it for the board."""
-        msg, reason = decode_motor_command(data)
-        if msg is not None:
-            ok, reason, values = validate_motor_command(msg)
-            if ok:
-                ok, reason, sin_term, cos_term = validate_angle_terms(msg)
-            if ok:
-                reason = subnormal_reason((('value', values), ('sin_term', sin_term),
-                                           ('cos_term', cos_term)))
+        msg, values, sin_term, cos_term, reason = check_motor_command(data)
         if reason:
             return self._refuse('MotorCommand on board/motor_command', reason)
         mode = 'voltage' if msg.mode == MotorCommand.VOLTAGE else 'omega'
@@ -267,9 +262,8 @@ class HardwareBridgeNode(Node):
             self._tf_pub.publish(TFMessage(transforms=[tf]))
 
     def _refuse_pose(self):
-        self.get_logger().warning(
-            f'refused a pose on {self._settings["pose_topic"]}: position and orientation '
-            'must be finite, the quaternion of unit norm', throttle_duration_sec=1.0)
+        self._inputs.refuse(self._settings['pose_topic'], 'position and orientation must be '
+                            'finite, the quaternion of unit norm')
 
     # -- the I/O thread ----------------------------------------------------------------
     def _run(self):

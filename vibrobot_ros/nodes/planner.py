@@ -61,8 +61,8 @@ from vibrobot_interfaces.srv import LoadProgram
 from .board_messages import program_to_msg, status_from_msg
 from .common import (
     check_board_update, check_platform_update, declare_board_parameters,
-    declare_platform_parameters, DEFAULT_QOS, double_descriptor, run_until_signal,
-    seconds_of, yaw_of,
+    declare_platform_parameters, DEFAULT_QOS, double_descriptor, InputGuard,
+    run_until_signal, seconds_of, yaw_of,
 )
 from ..planning import plan_path, plan_step_command, pose_error, Segment
 from ..planning.block_model import BlockModel
@@ -115,8 +115,11 @@ class PlannerNode(Node):
         self._status_sub = self._odom_sub = None   # subscribed only while there is work
         self._idle_since = time.monotonic()
         self._preparing = 0           # goals and cmd_steps being planned (no job yet)
-        self._step_sub = self.create_subscription(StepCommand, 'cmd_step',
-                                                  self.cmd_step_callback, DEFAULT_QOS)
+        # raw, decoded by the guard: input that does not decode is refused and counted
+        # (/diagnostics 'planner: inputs'), never raised inside the executor
+        self._inputs = InputGuard(self)
+        self._step_sub = self._inputs.subscribe(StepCommand, 'cmd_step',
+                                                self.cmd_step_callback, DEFAULT_QOS)
         self._action = ActionServer(
             self, FollowPath, 'follow_path', execute_callback=self._execute,
             goal_callback=lambda goal: GoalResponse.ACCEPT,
@@ -191,10 +194,10 @@ class PlannerNode(Node):
         """
         if self._status_sub is None:
             self._pose = None
-            self._status_sub = self.create_subscription(BoardStatus, 'board/status',
-                                                        self.board_status_callback, 100)
-            self._odom_sub = self.create_subscription(Odometry, 'odom', self.odom_callback,
-                                                      DEFAULT_QOS)
+            self._status_sub = self._inputs.subscribe(BoardStatus, 'board/status',
+                                                      self.board_status_callback, 100)
+            self._odom_sub = self._inputs.subscribe(Odometry, 'odom', self.odom_callback,
+                                                    DEFAULT_QOS)
 
     def _unlisten(self):
         if self._status_sub is not None:

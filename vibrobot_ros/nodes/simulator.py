@@ -23,7 +23,10 @@ Topics (relative names; reliable, keep last 10, volatile unless said):
   ``leg_forces`` (vibrobot_interfaces/LegForces, with the operating mode) at
   ``leg_forces_rate_hz``; ``board/status`` (vibrobot_interfaces/BoardStatus,
   keep last 100) on every board event and periodically; ``/clock`` every
-  publish tick with ``publish_clock``; ``/diagnostics`` at 1 Hz wall time.
+  publish tick with ``publish_clock`` (on by default); ``/diagnostics`` at
+  1 Hz wall time (real-time factor, board state, refused commands, messages
+  published per topic: ``published odom``, ...).  The log has a line per
+  change of state, the periodic figures at DEBUG.
 - services ``~/reset`` (vibrobot_interfaces/Reset) and ``~/pause``
   (std_srvs/SetBool).
 
@@ -55,10 +58,9 @@ from vibrobot_interfaces.srv import Reset
 
 from .board_messages import decode_program, program_from_msg, status_to_msg
 from .common import (
-    check_board_update, check_platform_update, declare_board_parameters,
-    declare_platform_parameters, decode_motor_command, DEFAULT_QOS, double_descriptor,
-    MOTOR_NAMES, run_until_signal, stamp_from_seconds, STATUS_QOS, subnormal_reason,
-    validate_angle_terms, validate_motor_command,
+    check_board_update, check_motor_command, check_platform_update, declare_board_parameters,
+    declare_platform_parameters, DEFAULT_QOS, double_descriptor, MOTOR_NAMES,
+    run_until_signal, stamp_from_seconds, STATUS_QOS,
 )
 from ..board.limits import MOTORS
 from ..board.status import BoardStatus as BoardReport
@@ -75,7 +77,10 @@ STATE_CODES = {
     'pivot_A': LegForces.STATE_PIVOT_A, 'pivot_B': LegForces.STATE_PIVOT_B,
     'pivot_C': LegForces.STATE_PIVOT_C, 'tipped': LegForces.STATE_TIPPED,
 }
-REPORT_PERIOD_S = 1.0     # /diagnostics and the log line, wall time
+REPORT_PERIOD_S = 1.0     # /diagnostics and the debug log line, wall time
+#: Topics whose published-message counts /diagnostics reports (``published <topic>``).
+PUBLISHED_TOPICS = ('odom', 'joint_states', '/tf', 'leg_forces', 'board/status', '/clock',
+                    '/diagnostics')
 _RATE_NAMES = ('publish_rate_hz', 'tf_rate_hz', 'leg_forces_rate_hz')
 
 
@@ -104,6 +109,8 @@ class SimulatorNode(Node):
         self._paused = False
         self._restart = True
         self._rejected = 0
+        self._published = dict.fromkeys(PUBLISHED_TOPICS, 0)   # messages sent, per topic
+        self._logged_state = None
         self._stop = threading.Event()
 
         self._odom_pub = self.create_publisher(Odometry, 'odom', DEFAULT_QOS)
@@ -162,9 +169,10 @@ class SimulatorNode(Node):
             description='start pose [x m, y m, psi rad] in odom (read at start-up)',
             type=ParameterType.PARAMETER_DOUBLE_ARRAY, read_only=True,
             additional_constraints='3 finite numbers'))
-        self.declare_parameter('publish_clock', False, ParameterDescriptor(
-            description='publish simulation time on /clock every publish tick (read at '
-                        'start-up)', type=ParameterType.PARAMETER_BOOL, read_only=True))
+        self.declare_parameter('publish_clock', True, ParameterDescriptor(
+            description='publish simulation time on /clock every publish tick, for the '
+                        'nodes that run with use_sim_time (read at start-up)',
+            type=ParameterType.PARAMETER_BOOL, read_only=True))
         self.declare_parameter('steps_per_cycle', 24, ParameterDescriptor(
             description='integrator steps per revolution of the fastest motor [-] '
                         '(read at start-up)',
@@ -239,14 +247,7 @@ class SimulatorNode(Node):
 
     def motor_command_callback(self, data):
         """Check a MotorCommand (raw bytes) and queue it for the board's next tick."""
-        msg, reason = decode_motor_command(data)
-        if msg is not None:
-            ok, reason, values = validate_motor_command(msg)
-            if ok:
-                ok, reason, sin_term, cos_term = validate_angle_terms(msg)
-            if ok:   # a short array from a publisher without field checks
-                reason = subnormal_reason((('value', values), ('sin_term', sin_term),
-                                           ('cos_term', cos_term)))
+        msg, values, sin_term, cos_term, reason = check_motor_command(data)
         if reason:
             self._refuse('MotorCommand on board/motor_command', reason)
             return
@@ -384,8 +385,10 @@ class SimulatorNode(Node):
         self._tip_logged = False
 
     def _publish(self, snap):
+        count = self._published
         for report in snap.reports:
             self._status_pub.publish(status_to_msg(self._offset(report), self._status_msg))
+            count['board/status'] += 1
             if report.event_name in ('fault', 'rejected'):
                 self.get_logger().warning(f'board {report.event_name}: {report.message}')
         for t, kind, index in snap.events:
@@ -406,21 +409,25 @@ class SimulatorNode(Node):
         odom.twist.twist.linear.x, odom.twist.twist.linear.y = vx, vy
         odom.twist.twist.angular.z = wz
         self._odom_pub.publish(odom)
+        count['odom'] += 1
         joints = self._joints
         joints.header.stamp = stamp
         joints.position = snap.angles.tolist()
         joints.velocity = snap.speeds.tolist()
         joints.effort = snap.torques.tolist()
         self._joint_pub.publish(joints)
+        count['joint_states'] += 1
         if self._clock_pub is not None:
             self._clock_msg.clock = stamp
             self._clock_pub.publish(self._clock_msg)
+            count['/clock'] += 1
         if snap.tf:
             tf = self._tf
             tf.header.stamp = stamp
             tr, rot = tf.transform.translation, tf.transform.rotation
             tr.x, tr.y, rot.z, rot.w = x, y, qz, qw
             self._tf_pub.publish(self._tf_msg)
+            count['/tf'] += 1
         report = snap.legs
         if report is not None:
             legs = self._legs
@@ -432,6 +439,7 @@ class SimulatorNode(Node):
             legs.state = STATE_CODES[report.state]
             legs.mode = snap.mode
             self._legs_pub.publish(legs)
+            count['leg_forces'] += 1
 
     def _offset(self, report):
         """Return a board report on the published clock (board time restarts at a reset)."""
@@ -459,11 +467,14 @@ class SimulatorNode(Node):
         else:
             level, text = DiagnosticStatus.OK, 'running'
         rtf_text = 'nan' if math.isnan(rtf) else f'{rtf:.4f}'
-        if not paused:
-            self.get_logger().info(
+        if not paused:   # the figures are on /diagnostics; a terminal sees changes only
+            self.get_logger().debug(
                 f'sim time {t:.3f} s, real-time factor {rtf_text} (target '
                 f'{"max" if target == 0 else f"{target:g}"}), board {board_state}, '
-                f'platform {state}', throttle_duration_sec=10.0)
+                f'platform {state}')
+        if (level, board_state, paused) != self._logged_state:
+            self._logged_state = (level, board_state, paused)
+            self.get_logger().info(f'{text}; board {board_state} (sim time {t:.3f} s)')
         status = DiagnosticStatus(
             level=level, name=f'{self.get_name()}: simulation', message=text,
             hardware_id='vibrobot_simulator',
@@ -475,11 +486,14 @@ class SimulatorNode(Node):
                     KeyValue(key='board_state', value=board_state),
                     KeyValue(key='board_fault', value=fault),
                     KeyValue(key='paused', value=str(paused).lower()),
-                    KeyValue(key='rejected_commands', value=str(rejected))])
+                    KeyValue(key='rejected_commands', value=str(rejected))]
+            + [KeyValue(key=f'published {topic}', value=str(n))
+               for topic, n in self._published.items()])
         msg = DiagnosticArray(status=[status])
         msg.header.stamp = stamp_from_seconds(t)
         try:
             self._diag_pub.publish(msg)
+            self._published['/diagnostics'] += 1
         except Exception:  # noqa: BLE001 -- context shut down under us
             pass
 
