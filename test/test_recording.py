@@ -313,3 +313,55 @@ def test_plot_recording_skips_missing_topics(small_bag, tmp_path):
         with open(p, 'rb') as f:
             assert f.read(8) == b'\x89PNG\r\n\x1a\n'
     assert any('/leg_forces' in line and 'skipping' in line for line in said)
+
+
+def _info(t_ns, seq, gid=b'A'):
+    return {'received_timestamp': t_ns, 'source_timestamp': t_ns - 1000,
+            'publication_sequence_number': seq, 'publisher_gid': {'data': gid}}
+
+
+def test_queued_writer_counts_sequence_gaps_per_publisher_and_writes_them(tmp_path):
+    from vibrobot_ros.recording.queued_writer import QueuedWriter
+    bag = BagWriter(tmp_path / 'bag')
+    bag.add_topic('/odom', TYPES['/odom'])
+    bag.add_topic('/diagnostics', TYPES['/diagnostics'])
+    bag.set_lost({})
+    writer = QueuedWriter(bag)
+    data = serialize_message(odom(0.0, 0.0, 0.0, 0.0))
+    diag = serialize_message(DiagnosticArray())
+    # /odom from one publisher: 10..19, then 23..25 (3 lost), a repeat of 25 (not a loss)
+    for k, seq in enumerate([*range(10, 20), 23, 24, 25, 25]):
+        writer.put('/odom', data, _info(T0 + k * 20_000_000, seq))
+    # /diagnostics from two publishers, interleaved; B loses 2 (5 -> 8), A none
+    for k, (gid, seq) in enumerate([(b'A', 1), (b'B', 4), (b'A', 2), (b'B', 5), (b'A', 3),
+                                    (b'B', 8)]):
+        writer.put('/diagnostics', diag, _info(T0 + k * 1000, seq, gid))
+    writer.put('/diagnostics', diag, _info(T0 + 10_000, 0, b'C'))   # no sequence numbers
+    writer.close()
+    assert writer.losses.lost == {'/odom': 3, '/diagnostics': 2}
+    assert writer.losses.uncounted == {'/diagnostics'}
+    bag.close()
+    custom = reader.read_metadata(tmp_path / 'bag')['custom_data']
+    assert custom['lost_messages'] == '5'
+    assert yaml.safe_load(custom['lost_messages_per_topic']) == {'/odom': 3, '/diagnostics': 2}
+    assert yaml.safe_load(custom['lost_messages_not_counted']) == ['/diagnostics']
+    with open(reader.mcap_files(tmp_path / 'bag')[0], 'rb') as f:
+        seqs = [m.sequence for _, c, m in make_reader(f).iter_messages() if c.topic == '/odom']
+    assert sorted(seqs) == [*range(10, 20), 23, 24, 25, 25]   # every message kept
+
+
+def test_queued_writer_keeps_the_duration_from_the_first_message(tmp_path):
+    from vibrobot_ros.recording.queued_writer import QueuedWriter
+    bag = BagWriter(tmp_path / 'bag')
+    bag.add_topic('/odom', TYPES['/odom'])
+    writer = QueuedWriter(bag, duration_ns=1_000_000_000)
+    data = serialize_message(odom(0.0, 0.0, 0.0, 0.0))
+    for k in range(80):                                  # 1.58 s at 50 Hz
+        writer.put('/odom', data, _info(T0 + k * 20_000_000, k + 1))
+    writer.close()
+    bag.close()
+    info = reader.read_metadata(tmp_path / 'bag')
+    assert info['message_count'] == 51 and writer.past_end == 29   # 0 .. 1.00 s
+    assert info['duration']['nanoseconds'] == 1_000_000_000
+    assert info['starting_time']['nanoseconds_since_epoch'] == T0
+    assert 'lost_messages' not in (info['custom_data'] or {})     # not a recorder's bag

@@ -60,7 +60,8 @@ def start_simulator(ros_env, log_path):
         return subprocess.Popen(
             [exe, '--ros-args', '--params-file', CONFIG, '-p', 'motor_model:=ideal',
              '-p', 'real_time_factor:=1.0', '-p', 'publish_rate_hz:=1000.0',
-             '-p', 'tf_rate_hz:=100.0', '-p', 'leg_forces_rate_hz:=100.0'],
+             '-p', 'tf_rate_hz:=100.0', '-p', 'leg_forces_rate_hz:=100.0',
+             '-p', 'publish_clock:=false'],
             env=ros_env(), stdout=log, stderr=subprocess.STDOUT)
 
 

@@ -214,7 +214,8 @@ def _demo(args, params, segments, plan, max_step, seconds, path_file, out, domai
         group.start_node('simulator', common + [
             '-p', f'real_time_factor:={args.real_time_factor}',
             '-p', f'publish_rate_hz:={DEMO_PUBLISH_RATE_HZ}',
-            '-p', f'leg_forces_rate_hz:={DEMO_LEG_FORCES_RATE_HZ}'])
+            '-p', f'leg_forces_rate_hz:={DEMO_LEG_FORCES_RATE_HZ}',
+            '-p', 'publish_clock:=false'])   # no node here runs on sim time; odom has it
         group.start_node('driver', common)
         group.start_node('planner', common + [
             '-p', f'speed_margin:={PLANNER_SPEED_MARGIN}',

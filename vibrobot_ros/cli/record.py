@@ -4,8 +4,12 @@
 The rclpy ``recorder`` node of :mod:`vibrobot_ros.recording.recorder` (raw
 CDR bytes, the publishers' QoS and type hashes, message definitions) writes
 ``DIR/metadata.yaml`` and ``DIR/<name>_0.mcap``.  It runs until SIGINT
-(Ctrl-C) or SIGTERM, or ``--duration`` seconds of wall time, then finishes
-the file and prints its path and the message count per topic.  rclpy's own
+(Ctrl-C) or SIGTERM, or for ``--duration`` seconds of wall time counted from
+the first message it receives (discovery and subscribing come before and do
+not count: the bag spans the duration asked for), then finishes the file and
+prints its path, the message count per topic and the messages it lost (gaps
+in the publishers' sequence numbers, also in metadata.yaml's ``custom_data``:
+``lost_messages``, ``lost_messages_per_topic``).  rclpy's own
 signal handlers are off: the first signal only asks the loop to stop, so
 the bag is always closed properly; whatever arrived before the signal is in
 it (and the file is flushed every ``--flush-period`` seconds, so even a
@@ -21,7 +25,6 @@ import os
 import signal
 import sys
 import threading
-import time
 
 __all__ = ['add_parser', 'default_output', 'run']
 
@@ -46,7 +49,8 @@ def add_parser(subparsers, common):
                    help='bag directory to create (default: a new vibrobot_YYYYMMDD-HHMMSS '
                         'folder here); must not exist')
     p.add_argument('--duration', type=float, metavar='S', default=None,
-                   help='stop after S seconds of wall time (default: until SIGINT/SIGTERM)')
+                   help='stop S seconds of wall time after the first message received '
+                        '(default: until SIGINT/SIGTERM)')
     p.add_argument('--flush-period', type=float, metavar='S', default=0.5,
                    help='write out the open chunk and metadata.yaml every S seconds '
                         '(default 0.5)')
@@ -81,28 +85,35 @@ def run(args, params):
                   file=sys.stderr, flush=True)
         stop.set()
 
-    previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    for s in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(s, on_signal)
     context = rclpy.context.Context()
     rclpy.init(args=[], context=context, signal_handler_options=SignalHandlerOptions.NO)
-    if args.duration is not None:
-        deadline = time.monotonic() + args.duration
-        timer = threading.Thread(target=lambda: stop.wait(max(0.0, deadline - time.monotonic()))
-                                 or stop.set(), daemon=True)
-        timer.start()
     print(f'vibrobot record: recording to {output} (Ctrl-C to stop)', flush=True)
     try:
-        path, counts = record(
+        path, counts, lost, writer = record(
             output, topics=topics, stop=stop, context=context, flush_period_s=args.flush_period,
+            duration_s=args.duration,
             on_topic=lambda topic, type_name: print(f'  + {topic} [{type_name}]', flush=True))
     finally:
         rclpy.try_shutdown(context=context)
-        for s, handler in previous.items():
-            signal.signal(s, handler)
+        # the bag is done: a late signal (the second of two, as a terminal under ros2
+        # launch sends) must not kill the process while it prints and finalizes
+        for s in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(s, signal.SIG_IGN)
     total = sum(counts.values())
     print(f'bag: {path}')
     print(f'{total} messages on {len(counts)} topics:')
     width = max((len(t) for t in counts), default=0)
     for topic in sorted(counts):
         print(f'  {topic:<{width}}  {counts[topic]}')
+    uncounted = sorted(writer.losses.uncounted)
+    print(f"{sum(lost.values())} messages lost (gaps in the publishers' sequence numbers)"
+          + (':' if lost else '') + (f'; not counted on {", ".join(uncounted)}'
+                                     if uncounted else ''))
+    for topic in sorted(lost):
+        print(f'  {topic:<{width}}  {lost[topic]} lost')
+    if writer.errors:
+        print(f'{writer.errors} messages not written: {writer.last_error}')
     sys.stdout.flush()
     return 0

@@ -230,6 +230,10 @@ def _dump_yaml(data):
                      allow_unicode=True, width=1 << 16)
 
 
+def _flow_yaml(data):
+    return yaml.safe_dump(data, default_flow_style=True, width=1 << 16).strip()
+
+
 class _Topic:
     __slots__ = ('name', 'type', 'qos', 'type_hash', 'channel_id', 'count')
 
@@ -272,6 +276,8 @@ class BagWriter:
         self._first = None      # log times [ns]
         self._last = None
         self._count = 0
+        self._lost = None       # topic -> messages lost (the recorder's count; None: none)
+        self._uncounted = []    # topics whose losses could not be counted
         self._opened_ns = time.time_ns()
         self._closed = False
         self._stream = open(self.path, 'wb')
@@ -332,6 +338,24 @@ class BagWriter:
         """Return ``{topic: messages written}``."""
         with self._lock:
             return {t.name: t.count for t in self._topics.values()}
+
+    def set_lost(self, lost, uncounted=()):
+        """
+        Set the messages lost per topic (``{topic: n}``) and the topics not counted.
+
+        They go into metadata.yaml's ``custom_data`` (rosbag2's place for a
+        recorder's own string entries): ``lost_messages`` (the total),
+        ``lost_messages_per_topic`` (a YAML mapping ``{topic: n}``) and, if
+        any, ``lost_messages_not_counted`` (a YAML list of topics).
+        """
+        with self._lock:
+            self._lost = {str(t): int(n) for t, n in dict(lost).items()}
+            self._uncounted = sorted(str(t) for t in uncounted)
+
+    def lost_counts(self):
+        """Return ``{topic: messages lost}`` as last set by :meth:`set_lost`."""
+        with self._lock:
+            return dict(self._lost or {})
 
     @property
     def message_count(self):
@@ -414,9 +438,18 @@ class BagWriter:
                 'duration': {'nanoseconds': duration},
                 'message_count': self._count,
             }],
-            'custom_data': dict(self.custom_data) or None,
+            'custom_data': self._custom_data() or None,
             'ros_distro': self.ros_distro,
         }
+
+    def _custom_data(self):
+        data = dict(self.custom_data)
+        if self._lost is not None:
+            data['lost_messages'] = str(sum(self._lost.values()))
+            data['lost_messages_per_topic'] = _flow_yaml(self._lost)
+            if self._uncounted:
+                data['lost_messages_not_counted'] = _flow_yaml(self._uncounted)
+        return data
 
     def _write_metadata_file(self):
         text = _dump_yaml({'rosbag2_bagfile_information': self.metadata()})

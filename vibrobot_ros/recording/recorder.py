@@ -12,11 +12,18 @@ another process's executor, e.g. the demo's):
   Hidden topics (a name part starting with ``_``, e.g. action internals) are
   left out unless named, as ``ros2 bag record --all`` does;
 - subscriptions with ``raw=True``: the callback gets the CDR bytes as they
-  came off the wire, written unchanged (no deserialization);
+  came off the wire and only queues them; a thread of its own writes them
+  unchanged (no deserialization) into the bag (:mod:`.queued_writer`), so a
+  write that takes long never holds up the taking of messages;
+- lost messages counted from the publishers' sequence numbers (per topic and
+  publisher, :class:`~.queued_writer.LossCounter`) into metadata.yaml's
+  ``custom_data`` (``lost_messages``, ``lost_messages_per_topic``) and the
+  summary ``vibrobot record`` prints;
 - QoS as rosbag2 adapts it to the offers (``Rosbag2QoS::adapt_request_to_offers``):
   reliable if every publisher is reliable, else best effort; transient local
-  if every publisher is, else volatile; keep last ``depth`` (default 1000, a
-  deep reader queue so a busy recorder drops nothing); the publishers'
+  if every publisher is, else volatile; keep last ``depth`` (default 1000:
+  20 s of the simulator's fastest topic at its default 50 Hz, 1 s at 1 kHz,
+  so a recorder that the scheduler leaves waiting drops nothing); the publishers'
   offered profiles (``get_publishers_info_by_topic``) go into the metadata;
 - times: log time = the middleware's receive time, publish time = the
   publisher's source timestamp, both from the message info (ns since the
@@ -26,20 +33,24 @@ another process's executor, e.g. the demo's):
   the installed ``.json``, :func:`~.bag_writer.type_description_hash`).
 
 :func:`record` runs the node until a stop is requested (SIGINT / SIGTERM
-via :mod:`vibrobot_ros.cli.record`) and always closes the bag.
+via :mod:`vibrobot_ros.cli.record`) or ``duration_s`` after the first
+message, and always closes the bag.
 """
 
 import importlib
 import threading
+import time
 
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from .bag_writer import BagWriter, qos_profile_dict
+from .queued_writer import QueuedWriter
 
 __all__ = ['RecorderNode', 'is_hidden', 'qos_to_dict', 'record']
 
 DEFAULT_DEPTH = 1000
+DRAIN_NS = 300_000_000   # spinning on after the end of a --duration recording [ns]
 
 
 def is_hidden(topic):
@@ -78,14 +89,18 @@ class RecorderNode(Node):
     Subscribe (raw) to the graph's topics and write every message to a :class:`BagWriter`.
 
     ``bag``: an open BagWriter (the caller closes it, after destroying the
-    node); ``topics``: names to record (default: all visible topics);
-    ``on_topic(topic, type_name)``: called after each new subscription.
+    node, which writes what is still queued); ``topics``: names to record
+    (default: all visible topics); ``on_topic(topic, type_name)``: called
+    after each new subscription; ``duration_ns``: keep the messages received
+    within that long after the first (:class:`~.queued_writer.QueuedWriter`).
     """
 
     def __init__(self, bag, topics=None, discovery_period_s=0.5, depth=DEFAULT_DEPTH,
-                 on_topic=None, node_name='recorder', **kwargs):
+                 on_topic=None, node_name='recorder', duration_ns=None, **kwargs):
         super().__init__(node_name, **kwargs)
         self.bag = bag
+        bag.set_lost({})
+        self.writer = QueuedWriter(bag, duration_ns)
         self._wanted = None if not topics else {self._absolute(t) for t in topics}
         self._depth = int(depth)
         self._on_topic = on_topic
@@ -156,11 +171,10 @@ class RecorderNode(Node):
         except (LookupError, ValueError) as exc:
             self._report((topic, 'definition'), f'not recording {topic}: {exc}')
             return
-        write = self.bag.write
+        put = self.writer.put
 
         def callback(data, info, topic=topic):
-            seq = info.get('publication_sequence_number') or 0
-            write(topic, data, info['received_timestamp'], info['source_timestamp'], seq)
+            put(topic, data, info)
 
         sub = self.create_subscription(msg_type, topic, callback, qos, raw=True)
         with self._lock:
@@ -171,34 +185,53 @@ class RecorderNode(Node):
         if self._on_topic is not None:
             self._on_topic(topic, type_name)
 
+    def destroy_node(self):
+        """Destroy the subscriptions, then write what is still queued."""
+        result = super().destroy_node()
+        self.writer.close()
+        return result
+
 
 def record(bag_dir, topics=None, stop=None, spin_timeout_s=0.1, context=None, on_topic=None,
-           flush_period_s=0.5):
+           flush_period_s=0.5, duration_s=None):
     """
     Record into a new bag at ``bag_dir`` until ``stop`` (a threading.Event) is set.
 
-    rclpy must be initialised (``context``: its Context, default the global
-    one).  Returns ``(bag_path, {topic: message count})`` after the bag is
-    closed; the bag is closed also when an exception escapes.
+    With ``duration_s`` the recording also ends that long after its first
+    message (counted from the first message, not from the start: discovery
+    and subscription take a while, and a bag of ``duration_s`` is what a
+    user asks for); the bag holds what was received in that span.  rclpy
+    must be initialised (``context``: its Context, default the global one).
+    Returns ``(bag_path, {topic: message count}, {topic: messages lost}, writer)``
+    after the bag is closed (``writer``: the :class:`~.queued_writer.QueuedWriter`,
+    with its figures); the bag is closed also when an exception escapes.
     """
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
     stop = stop or threading.Event()
+    duration_ns = None if duration_s is None else int(round(duration_s * 1e9))
     bag = BagWriter(bag_dir, flush_period_s=flush_period_s,
                     custom_data={'recorded_by': 'vibrobot record'})
     node = executor = None
     try:
-        node = RecorderNode(bag, topics=topics, on_topic=on_topic, context=context)
+        node = RecorderNode(bag, topics=topics, on_topic=on_topic, context=context,
+                            duration_ns=duration_ns)
         executor = SingleThreadedExecutor(context=context)
         executor.add_node(node)
         while not stop.is_set() and rclpy.ok(context=context):
             executor.spin_once(timeout_sec=spin_timeout_s)
+            first = node.writer.first_ns
+            # the writer cuts at the end exactly; the spinning goes on a little longer,
+            # to take what the middleware received before the end and still holds
+            if duration_ns is not None and first is not None and \
+                    time.time_ns() > first + duration_ns + DRAIN_NS:
+                break
     finally:
         try:
             if executor is not None:
                 executor.shutdown(timeout_sec=1.0)
             if node is not None:
-                node.destroy_node()
+                node.destroy_node()    # writes what is queued
         finally:
             bag.close()
-    return bag.directory, bag.message_counts()
+    return bag.directory, bag.message_counts(), bag.lost_counts(), node.writer
