@@ -137,6 +137,28 @@ def test_a_step_command_is_its_cycles_of_steps(params, model):
     assert math.atan2(final[1], final[0]) == pytest.approx(math.pi / 3, abs=0.01)
 
 
+def test_the_total_grows_with_added_blocks_and_the_count_never_passes_it(params, model):
+    segments = [Segment('translate', distance=20e-6, direction=0.0)]
+    path = program_for_path(plan_path(params, segments, margin=MARGIN), model)
+    tracker = ProgramTracker(path)
+    assert tracker.revolutions_total == path.revolutions
+    bs = BoardSimulation(params)
+    bs.board.load_program(path.program)
+    seen = []
+    while not tracker.finished:
+        bs.step()
+        for report in bs.board.pop_reports():
+            tracker.status(report)
+            seen.append((tracker.revolutions_done, tracker.revolutions_total))
+        assert bs.t < 30.0, 'the program did not finish'
+    assert seen[-1] == (path.revolutions, path.revolutions)
+    assert all(done <= total for done, total in seen)
+    extra = path.program.blocks[-1:]            # a correction: the last block once more
+    tracker.add_blocks(extra)
+    assert tracker.revolutions_total == path.revolutions + extra[0].revolutions
+    assert tracker.revolutions_done <= tracker.revolutions_total
+
+
 def test_a_fault_ends_the_tracking_with_the_reason(params, model):
     segments = [Segment('rotate', angle=1e-3)]
     path = program_for_path(plan_path(params, segments, margin=MARGIN), model)

@@ -392,7 +392,7 @@ class PlannerNode(Node):
         fb = FollowPath.Feedback()
         fb.segment_index = tracker.segment_index
         fb.cycles_done = tracker.revolutions_done
-        fb.cycles_total = tracker.path.revolutions
+        fb.cycles_total = tracker.revolutions_total   # grows when corrections add blocks
         if self._pose is not None:
             fb.x, fb.y, fb.psi = self._pose.pose
         job.goal_handle.publish_feedback(fb)

@@ -128,6 +128,15 @@ class ProgramTracker:
         """True once finished and the pose at rest after it is known (or it failed)."""
         return self.finished and (self.final is not None or bool(self.failed))
 
+    def add_blocks(self, blocks):
+        """Count blocks added to the program on the board (corrections): the total grows."""
+        self._revs.extend(int(b.revolutions) for b in blocks)
+
+    @property
+    def revolutions_total(self):
+        """Revolutions of the program's blocks, added ones included (>= revolutions_done)."""
+        return int(sum(self._revs))
+
     @property
     def revolutions_done(self):
         """Revolutions of the program done so far (whole blocks plus the current one)."""
