@@ -1,7 +1,9 @@
 """Shared test setup: ROS 2 stays on localhost, one ROS_DOMAIN_ID per test module."""
 
+import fcntl
 import os
 import sys
+import tempfile
 import zlib
 
 import pytest
@@ -68,8 +70,42 @@ def node_env(domain_id, **extra):
     return env
 
 
+def _cpu_lock_path():
+    """One lock file per test run, shared by its pytest-xdist workers."""
+    run = os.environ.get('PYTEST_XDIST_TESTRUNUID') or f'pid{os.getpid()}'
+    return os.path.join(tempfile.gettempdir(), f'vibrobot-tests-{run}.cpu-lock')
+
+
 @pytest.fixture(scope='module')
-def ros_domain_id(request):
+def cpu_lock():
+    """
+    Hold the CPU lock shared while a module that runs ROS nodes runs.
+
+    A test that fills both cores on purpose (busy loops) takes it exclusive
+    (:func:`exclusive_cpu`), so that it neither starves the node processes of
+    another worker's module (their waits are in wall-clock time) nor competes
+    with them for the cores it is meant to measure.
+    """
+    with open(_cpu_lock_path(), 'a') as lock:
+        fcntl.flock(lock, fcntl.LOCK_SH)
+        try:
+            yield lock
+        finally:
+            fcntl.flock(lock, fcntl.LOCK_UN)
+
+
+@pytest.fixture
+def exclusive_cpu(cpu_lock):
+    """Hold the CPU lock exclusive for one test (then shared again)."""
+    fcntl.flock(cpu_lock, fcntl.LOCK_EX)   # waits until no other module runs ROS nodes
+    try:
+        yield
+    finally:
+        fcntl.flock(cpu_lock, fcntl.LOCK_SH)
+
+
+@pytest.fixture(scope='module')
+def ros_domain_id(request, cpu_lock):
     """ROS_DOMAIN_ID of this test module, also set in os.environ while the module runs."""
     domain_id = domain_id_for(request.module.__name__)
     with pytest.MonkeyPatch.context() as patch:

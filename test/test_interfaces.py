@@ -35,9 +35,9 @@ def _share(package, *parts):
 
 
 @pytest.mark.parametrize('cls, fields', [
-    (MotorCommand, {'header': 'std_msgs/Header', 'mode': 'uint8', 'value': 'double[3]',
-                    'sin_term': 'double[3]', 'cos_term': 'double[3]'}),
-    (MotorBlock, {'block_id': 'uint32', 'omega': 'double[3]', 'revolutions': 'uint32',
+    (MotorCommand, {'header': 'std_msgs/Header', 'mode': 'uint8', 'value': 'sequence<double>',
+                    'sin_term': 'sequence<double>', 'cos_term': 'sequence<double>'}),
+    (MotorBlock, {'block_id': 'uint32', 'omega': 'sequence<double>', 'revolutions': 'uint32',
                   'stop_phase': 'double'}),
     (StepProgram, {'header': 'std_msgs/Header', 'program_id': 'uint32', 'append': 'boolean',
                    'blocks': 'sequence<vibrobot_interfaces/MotorBlock>'}),

@@ -29,6 +29,7 @@ import pytest
 
 from diagnostic_msgs.msg import DiagnosticArray  # noqa: I100 -- ROS messages after rclpy
 from geometry_msgs.msg import PoseStamped, Twist
+from rcl_interfaces.srv import GetParameters
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rclpy.serialization import serialize_message
 from sensor_msgs.msg import JointState
@@ -49,7 +50,7 @@ RECORD_QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
 
 
 def omega_command(values):
-    """A MotorCommand OMEGA with ``values`` as given (any length: Kilted checks nothing)."""
+    """Return a MotorCommand OMEGA with ``values`` as given (any length: Kilted checks none)."""
     return MotorCommand(mode=MotorCommand.OMEGA, value=[float(v) for v in values])
 
 
@@ -63,7 +64,7 @@ def fuzz_payloads(msg, seed):
 
 
 def as_received(payload):
-    """The bytes a subscriber gets: DDS pads a serialized payload to a multiple of 4."""
+    """Return the bytes a subscriber gets: DDS pads a serialized payload to a multiple of 4."""
     return payload + bytes(-len(payload) % 4)
 
 
@@ -293,9 +294,13 @@ def test_truncated_oversized_and_random_bytes_leave_every_node_up_and_are_counte
         s.state == BoardStatus.STATE_RUN for s in client.statuses['/hw'][since['/hw']:]),
         TIMEOUT)
     client.command = None
-    client.pub(StepCommand, '/cmd_step').publish(StepCommand(cycles=0))   # the planner stops
-    assert client.spin_until(lambda: client.statuses[''] and client.statuses[''][-1].state in (
-        BoardStatus.STATE_IDLE, BoardStatus.STATE_COAST), TIMEOUT)
+    # every node's executor still answers (its parameter service)
+    for name in ('simulator', 'driver', 'planner', 'hw/hardware_bridge', 'recorder'):
+        service = client.node.create_client(GetParameters, f'/{name}/get_parameters')
+        assert service.wait_for_service(timeout_sec=TIMEOUT), name
+        future = service.call_async(GetParameters.Request(names=['use_sim_time']))
+        assert client.spin_until(future.done, TIMEOUT), name
+        assert len(future.result().values) == 1, name
     for name in ('simulator', 'driver', 'planner', 'bridge', 'recorder'):
         assert 'Traceback' not in suite.log(name), suite.log(name)[-3000:]
 

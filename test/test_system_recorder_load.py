@@ -43,8 +43,8 @@ TOPICS = {
 
 
 @pytest.fixture
-def busy_cores():
-    """Two busy-loop processes, one per core, ended by their own ids."""
+def busy_cores(exclusive_cpu):
+    """Two busy-loop processes, one per core, ended by their own ids (no other ROS test runs)."""
     loops = [subprocess.Popen([sys.executable, '-c', 'while True: pass'])
              for _ in range(2)]
     yield loops
@@ -54,7 +54,7 @@ def busy_cores():
 
 
 def test_a_recording_on_busy_cores_keeps_what_the_simulator_published(
-        ros_env, tmp_path, busy_cores):
+        ros_env, busy_cores, tmp_path):
     with open(tmp_path / 'simulator.log', 'w') as log:
         sim = subprocess.Popen([os.path.join(BIN, 'vibrobot-simulator'), '--ros-args',
                                 '--params-file', CONFIG], env=ros_env(), stdout=log,
@@ -98,9 +98,7 @@ def test_a_recording_on_busy_cores_keeps_what_the_simulator_published(
         else:
             messages[topic].append(TOPICS[topic][1](msg))
     assert len(reports) >= DURATION_S - 3, len(reports)
-    first, last = reports[0], reports[-1]
-    t0, t1 = float(first['sim_time_s']), float(last['sim_time_s'])
-    assert t1 - t0 > 0.5 * DURATION_S      # the simulator ran on (real-time factor 1)
+    last = reports[-1]
 
     sequences = {}
     with open(reader.mcap_files(bag)[0], 'rb') as f:
@@ -110,8 +108,13 @@ def test_a_recording_on_busy_cores_keeps_what_the_simulator_published(
                 sequences.setdefault(channel.topic, []).append(message.sequence)
     figures = {}
     for topic, (name, _) in TOPICS.items():
-        published = int(last[f'published {name}']) - int(first[f'published {name}'])
         stamps = np.array(messages[topic])
+        # from the first report after the recorder's subscription to this topic matched
+        # (the subscriptions are made one by one, as discovery finds the topics)
+        first = next(r for r in reports if float(r['sim_time_s']) >= stamps.min())
+        t0, t1 = float(first['sim_time_s']), float(last['sim_time_s'])
+        assert t1 - t0 > 0.5 * DURATION_S, (topic, t0, t1)   # the simulation ran on
+        published = int(last[f'published {name}']) - int(first[f'published {name}'])
         kept = int(np.count_nonzero((stamps > t0) & (stamps <= t1)))
         seq = np.array(sequences[topic])
         missing = int(seq.max() - seq.min() + 1 - len(seq))   # one publisher: the simulator
