@@ -76,15 +76,15 @@ def _cpu_lock_path():
     return os.path.join(tempfile.gettempdir(), f'vibrobot-tests-{run}.cpu-lock')
 
 
-@pytest.fixture(scope='module')
+@pytest.fixture(scope='module', autouse=True)
 def cpu_lock():
     """
-    Hold the CPU lock shared while a module that runs ROS nodes runs.
+    Hold the CPU lock shared while a test module runs (every module).
 
     A test that fills both cores on purpose (busy loops) takes it exclusive
-    (:func:`exclusive_cpu`), so that it neither starves the node processes of
-    another worker's module (their waits are in wall-clock time) nor competes
-    with them for the cores it is meant to measure.
+    (:func:`exclusive_cpu`), so that it neither starves another worker's
+    tests (node processes wait in wall-clock time; a few tests time
+    themselves) nor shares the cores it is meant to measure with them.
     """
     with open(_cpu_lock_path(), 'a') as lock:
         fcntl.flock(lock, fcntl.LOCK_SH)

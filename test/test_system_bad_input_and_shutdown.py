@@ -15,7 +15,7 @@ on this module's ROS_DOMAIN_ID, with Kilted's default (unchecked) messages.
 - Shutdown: two SIGINTs 50 ms apart to each node process, as a terminal under
   ``ros2 launch`` sends them: exit 0, "finished cleanly", no traceback, and a
   last output of 0 V from the driver (on ``board/motor_command``) and from the
-  bridge (the emulator's motors disabled at 0 V).
+  bridge (the emulator's motors disabled at 0 V); SIGTERM to a driver alike.
 """
 
 import os
@@ -305,6 +305,26 @@ def test_truncated_oversized_and_random_bytes_leave_every_node_up_and_are_counte
         assert 'Traceback' not in suite.log(name), suite.log(name)[-3000:]
 
 
+def test_sigterm_ends_a_node_cleanly_at_0_V(suite):
+    # a second driver of its own, in /term: SIGTERM while it forwards a motion
+    client = suite.client
+    forwarded = []
+    client._raw(MotorCommand, '/term/board/motor_command', lambda m: forwarded.append(m),
+                RECORD_QOS)
+    driver = suite.start('driver_term', [os.path.join(BIN, 'vibrobot-driver'), '--ros-args',
+                                         '--params-file', CONFIG, '-r', '__ns:=/term'])
+    client.command = ('/term/motor_command', (-W, 0.0, W))
+    assert client.spin_until(lambda: len(forwarded) > 3, TIMEOUT), suite.log('driver_term')
+    client.command = None
+    driver.send_signal(signal.SIGTERM)
+    assert driver.wait(timeout=30) == 0, suite.log('driver_term')[-2000:]
+    client.spin_until(lambda: False, 0.5)
+    log = suite.log('driver_term')
+    assert 'SIGTERM: finished cleanly' in log and 'Traceback' not in log, log[-2000:]
+    assert any(forwarded[0].value) and list(forwarded[-1].value) == [0.0] * 3
+    assert forwarded[-1].mode == MotorCommand.VOLTAGE
+
+
 def test_two_sigints_50_ms_apart_end_every_node_cleanly_at_0_V(suite):
     client = suite.client
     # the driver and the bridge drive motors when the signals come
@@ -321,6 +341,7 @@ def test_two_sigints_50_ms_apart_end_every_node_cleanly_at_0_V(suite):
     client.command = None
     names = ('driver', 'bridge', 'simulator', 'planner', 'recorder')
     procs = {name: suite.procs[name] for name in names}
+    assert all(proc.poll() is None for proc in procs.values())
     signalled = time.monotonic()
     for proc in procs.values():
         proc.send_signal(signal.SIGINT)
@@ -334,7 +355,7 @@ def test_two_sigints_50_ms_apart_end_every_node_cleanly_at_0_V(suite):
     for name in names:
         assert 'Traceback' not in logs[name] and 'KeyboardInterrupt' not in logs[name], \
             logs[name][-3000:]
-    for name in ('driver', 'bridge', 'simulator', 'planner'):
+    for name in names:
         assert 'SIGINT: finished cleanly' in logs[name], logs[name][-2000:]
     assert 'bag:' in logs['recorder']
     # the driver's last output: 0 V to every motor

@@ -6,11 +6,12 @@ CDR bytes, the publishers' QoS and type hashes, message definitions) writes
 ``DIR/metadata.yaml`` and ``DIR/<name>_0.mcap``.  It runs until SIGINT
 (Ctrl-C) or SIGTERM, or for ``--duration`` seconds of wall time counted from
 the first message it receives (discovery and subscribing come before and do
-not count: the bag spans the duration asked for), then finishes the file and
+not count: the bag spans the duration asked for), in the main loop all the
+nodes share (one or two signals end it alike), then finishes the file and
 prints its path, the message count per topic and the messages it lost (gaps
 in the publishers' sequence numbers, also in metadata.yaml's ``custom_data``:
 ``lost_messages``, ``lost_messages_per_topic``).  rclpy's own
-signal handlers are off: the first signal only asks the loop to stop, so
+signal handlers are off: a signal only asks the loop to stop, so
 the bag is always closed properly; whatever arrived before the signal is in
 it (and the file is flushed every ``--flush-period`` seconds, so even a
 SIGKILL loses at most that much).
@@ -22,9 +23,7 @@ node here; run with ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``.
 import datetime
 import math
 import os
-import signal
 import sys
-import threading
 
 __all__ = ['add_parser', 'default_output', 'run']
 
@@ -72,35 +71,15 @@ def run(args, params):
     if topics is not None and not all(t.strip() for t in topics):
         raise ValueError('--topics: empty topic name')
 
-    import rclpy
-    from rclpy.signals import SignalHandlerOptions
-
     from ..recording.recorder import record
 
-    stop = threading.Event()
-
-    def on_signal(signum, frame):
-        if not stop.is_set():
-            print(f'vibrobot record: {signal.Signals(signum).name}, finishing the bag',
-                  file=sys.stderr, flush=True)
-        stop.set()
-
-    for s in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(s, on_signal)
-    context = rclpy.context.Context()
-    rclpy.init(args=[], context=context, signal_handler_options=SignalHandlerOptions.NO)
     print(f'vibrobot record: recording to {output} (Ctrl-C to stop)', flush=True)
-    try:
-        path, counts, lost, writer = record(
-            output, topics=topics, stop=stop, context=context, flush_period_s=args.flush_period,
-            duration_s=args.duration,
-            on_topic=lambda topic, type_name: print(f'  + {topic} [{type_name}]', flush=True))
-    finally:
-        rclpy.try_shutdown(context=context)
-        # the bag is done: a late signal (the second of two, as a terminal under ros2
-        # launch sends) must not kill the process while it prints and finalizes
-        for s in (signal.SIGINT, signal.SIGTERM):
-            signal.signal(s, signal.SIG_IGN)
+    path, counts, lost, writer, status = record(
+        output, topics=topics, flush_period_s=args.flush_period, duration_s=args.duration,
+        args=[], on_topic=lambda topic, type_name: print(f'  + {topic} [{type_name}]',
+                                                         flush=True))
+    if writer is None:
+        return status
     total = sum(counts.values())
     print(f'bag: {path}')
     print(f'{total} messages on {len(counts)} topics:')

@@ -434,7 +434,7 @@ class StopRequest:
         self.signum = signum
 
 
-def run_until_signal(make_node, name, on_stop=None, args=None):
+def run_until_signal(make_node, name, on_stop=None, args=None, done=None):
     """
     Run the node ``make_node()`` builds until SIGINT/SIGTERM; return the exit status.
 
@@ -445,8 +445,10 @@ def run_until_signal(make_node, name, on_stop=None, args=None):
     0.1 s, and a second signal (a terminal under ``ros2 launch`` sends two)
     only sets it again.  Then ``on_stop(node)`` runs (best effort: e.g. 0 V
     to the motors), the node is destroyed, rclpy shuts down and the node
-    logs ``finished cleanly``.  Exit status 0, or 2 with a one-line message
-    for invalid parameters at start-up (``name`` names the program in it).
+    logs ``finished cleanly``; ``done(node)``, if given, ends the loop too
+    when it returns True (checked as often).  Exit status 0, or 2 with a
+    one-line message for invalid parameters at start-up (``name`` names the
+    program in it).
     """
     stop = StopRequest()
     signal.signal(signal.SIGINT, stop)
@@ -463,7 +465,7 @@ def run_until_signal(make_node, name, on_stop=None, args=None):
         # garbage collection would scan again: moved out of its reach, so that a
         # collection does not stall the node's control loop.
         gc.freeze()
-        while stop.signum is None:
+        while stop.signum is None and not (done is not None and done(node)):
             executor.spin_once(timeout_sec=0.1)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
@@ -484,7 +486,7 @@ def run_until_signal(make_node, name, on_stop=None, args=None):
             node.destroy_node()
         rclpy.try_shutdown()
         if status == 0:
-            why = signal.Signals(stop.signum).name if stop.signum else 'shutdown'
+            why = signal.Signals(stop.signum).name if stop.signum else 'done'
             logger.info(f'{why}: finished cleanly')
         # Done: a signal that comes late (the second of two) must not kill the interpreter
         # while it finalizes, which puts back the default handlers -- but not over SIG_IGN.

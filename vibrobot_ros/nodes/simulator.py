@@ -25,8 +25,9 @@ Topics (relative names; reliable, keep last 10, volatile unless said):
   keep last 100) on every board event and periodically; ``/clock`` every
   publish tick with ``publish_clock`` (on by default); ``/diagnostics`` at
   1 Hz wall time (real-time factor, board state, refused commands, messages
-  published per topic: ``published odom``, ...).  The log has a line per
-  change of state, the periodic figures at DEBUG.
+  published per topic: ``published odom``, ...).  The log has a line when
+  the simulation starts, pauses, falls behind or fails; the periodic figures
+  are at DEBUG.
 - services ``~/reset`` (vibrobot_interfaces/Reset) and ``~/pause``
   (std_srvs/SetBool).
 
@@ -472,9 +473,9 @@ class SimulatorNode(Node):
                 f'sim time {t:.3f} s, real-time factor {rtf_text} (target '
                 f'{"max" if target == 0 else f"{target:g}"}), board {board_state}, '
                 f'platform {state}')
-        if (level, board_state, paused) != self._logged_state:
-            self._logged_state = (level, board_state, paused)
-            self.get_logger().info(f'{text}; board {board_state} (sim time {t:.3f} s)')
+        if (level, paused) != self._logged_state:   # running, paused, behind, failed
+            self._logged_state = (level, paused)
+            self.get_logger().info(f'{text} (sim time {t:.3f} s)')
         status = DiagnosticStatus(
             level=level, name=f'{self.get_name()}: simulation', message=text,
             hardware_id='vibrobot_simulator',

@@ -32,9 +32,9 @@ another process's executor, e.g. the demo's):
 - the type hash is the one the publishers announce on the graph (equal to
   the installed ``.json``, :func:`~.bag_writer.type_description_hash`).
 
-:func:`record` runs the node until a stop is requested (SIGINT / SIGTERM
-via :mod:`vibrobot_ros.cli.record`) or ``duration_s`` after the first
-message, and always closes the bag.
+:func:`record` runs the node in the suite's shared main loop until SIGINT /
+SIGTERM or ``duration_s`` after the first message, and always closes the
+bag.
 """
 
 import importlib
@@ -192,46 +192,44 @@ class RecorderNode(Node):
         return result
 
 
-def record(bag_dir, topics=None, stop=None, spin_timeout_s=0.1, context=None, on_topic=None,
-           flush_period_s=0.5, duration_s=None):
+def record(bag_dir, topics=None, on_topic=None, flush_period_s=0.5, duration_s=None,
+           args=None):
     """
-    Record into a new bag at ``bag_dir`` until ``stop`` (a threading.Event) is set.
+    Record into a new bag at ``bag_dir`` until SIGINT / SIGTERM (or ``duration_s``).
 
-    With ``duration_s`` the recording also ends that long after its first
-    message (counted from the first message, not from the start: discovery
-    and subscription take a while, and a bag of ``duration_s`` is what a
-    user asks for); the bag holds what was received in that span.  rclpy
-    must be initialised (``context``: its Context, default the global one).
-    Returns ``(bag_path, {topic: message count}, {topic: messages lost}, writer)``
-    after the bag is closed (``writer``: the :class:`~.queued_writer.QueuedWriter`,
-    with its figures); the bag is closed also when an exception escapes.
+    The node runs in the main loop every node of the suite shares
+    (:func:`vibrobot_ros.nodes.common.run_until_signal`: one or two signals
+    end it the same way).  With ``duration_s`` the recording also ends that
+    long after its first message (counted from the first message, not from
+    the start: discovery and subscription take a while, and a bag of
+    ``duration_s`` is what a user asks for); the bag holds what was received
+    in that span.  ``args``: rclpy's command-line arguments.  Returns
+    ``(bag_path, {topic: message count}, {topic: messages lost}, writer,
+    status)`` after the bag is closed (``writer``: the
+    :class:`~.queued_writer.QueuedWriter` with its figures; ``status``: the
+    loop's exit status); the bag is closed also when an exception escapes.
     """
-    import rclpy
-    from rclpy.executors import SingleThreadedExecutor
-    stop = stop or threading.Event()
+    from ..nodes.common import run_until_signal
     duration_ns = None if duration_s is None else int(round(duration_s * 1e9))
     bag = BagWriter(bag_dir, flush_period_s=flush_period_s,
                     custom_data={'recorded_by': 'vibrobot record'})
-    node = executor = None
+    made = []
+
+    def make_node():
+        made.append(RecorderNode(bag, topics=topics, on_topic=on_topic,
+                                 duration_ns=duration_ns))
+        return made[-1]
+
+    def done(node):
+        # the writer cuts at the end exactly; the spinning goes on a little longer, to
+        # take what the middleware received before the end and still holds
+        first = node.writer.first_ns
+        return (duration_ns is not None and first is not None
+                and time.time_ns() > first + duration_ns + DRAIN_NS)
+
     try:
-        node = RecorderNode(bag, topics=topics, on_topic=on_topic, context=context,
-                            duration_ns=duration_ns)
-        executor = SingleThreadedExecutor(context=context)
-        executor.add_node(node)
-        while not stop.is_set() and rclpy.ok(context=context):
-            executor.spin_once(timeout_sec=spin_timeout_s)
-            first = node.writer.first_ns
-            # the writer cuts at the end exactly; the spinning goes on a little longer,
-            # to take what the middleware received before the end and still holds
-            if duration_ns is not None and first is not None and \
-                    time.time_ns() > first + duration_ns + DRAIN_NS:
-                break
+        status = run_until_signal(make_node, 'recorder', args=args, done=done)
     finally:
-        try:
-            if executor is not None:
-                executor.shutdown(timeout_sec=1.0)
-            if node is not None:
-                node.destroy_node()    # writes what is queued
-        finally:
-            bag.close()
-    return bag.directory, bag.message_counts(), bag.lost_counts(), node.writer
+        bag.close()       # after the node: destroying it writes what is queued
+    writer = made[-1].writer if made else None
+    return bag.directory, bag.message_counts(), bag.lost_counts(), writer, status
