@@ -5,7 +5,6 @@ import json
 import os
 import sys
 
-import numpy as np
 import pytest
 from tf2_msgs.msg import TFMessage
 from vibrobot_interfaces.action import FollowPath
@@ -36,9 +35,9 @@ def _share(package, *parts):
 
 
 @pytest.mark.parametrize('cls, fields', [
-    (MotorCommand, {'header': 'std_msgs/Header', 'mode': 'uint8', 'value': 'double[3]',
-                    'sin_term': 'double[3]', 'cos_term': 'double[3]'}),
-    (MotorBlock, {'block_id': 'uint32', 'omega': 'double[3]', 'revolutions': 'uint32',
+    (MotorCommand, {'header': 'std_msgs/Header', 'mode': 'uint8', 'value': 'sequence<double>',
+                    'sin_term': 'sequence<double>', 'cos_term': 'sequence<double>'}),
+    (MotorBlock, {'block_id': 'uint32', 'omega': 'sequence<double>', 'revolutions': 'uint32',
                   'stop_phase': 'double'}),
     (StepProgram, {'header': 'std_msgs/Header', 'program_id': 'uint32', 'append': 'boolean',
                    'blocks': 'sequence<vibrobot_interfaces/MotorBlock>'}),
@@ -86,16 +85,19 @@ def test_constants():
     assert (PathSegment.TRANSLATE, PathSegment.ROTATE) == (0, 1)
 
 
-def test_fixed_arrays():
-    value = MotorCommand().value
-    assert isinstance(value, np.ndarray) and value.dtype == np.float64
-    assert value.shape == (3,)
+def test_command_arrays_are_unbounded_and_the_status_arrays_fixed():
+    # the length of a command array travels with the message (a receiver checks it)
+    for msg, field in ((MotorCommand(), 'value'), (MotorCommand(), 'sin_term'),
+                       (MotorCommand(), 'cos_term'), (MotorBlock(), 'omega')):
+        assert len(getattr(msg, field)) == 0, field
+    assert len(MotorCommand(value=[1.0, 2.0]).value) == 2
+    assert BoardStatus().speed.shape == (3,)
     forces = LegForces()
     assert forces.normal.shape == (3,) and len(forces.friction) == 3
     assert list(forces.sliding) == [False, False, False]
     # Kilted skips field checks unless asked: the nodes must validate inputs themselves.
     with pytest.raises(AssertionError):
-        MotorCommand(value=[1.0, 2.0], check_fields=True)
+        LegForces(normal=[1.0, 2.0], check_fields=True)
 
 
 def test_tf_message_matches_upstream():
