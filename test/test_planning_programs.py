@@ -178,6 +178,35 @@ def test_a_fault_ends_the_tracking_with_the_reason(params, model):
     assert 'phase_lock' in tracker.failed and 'not in step' in tracker.failed
 
 
+def test_segment_end_poses_do_not_depend_on_the_order_messages_arrive_in(params, model):
+    # odom and board/status are two topics: on a busy host the board's BLOCK_DONE can
+    # arrive long after the poses stamped after it.  The tracker matches by stamp, so the
+    # segment ends and the final pose are the same as when every report comes at once.
+    segments = [Segment('translate', 20e-6, 0.0, step_size=0.6e-6),
+                Segment('rotate', angle=-1e-3, step_size=0.1e-3)]
+    path = program_for_path(plan_path(params, segments, margin=MARGIN), model)
+    prompt, _ = run(params, path)
+    bs = BoardSimulation(params)
+    bs.reset(phases=(2.0, -1.0, 0.5))
+    late = ProgramTracker(path)
+    bs.board.load_program(path.program)
+    queue = []                                 # (tick to deliver at, report)
+    tick = 0
+    while not late.complete:
+        bs.step()
+        tick += 1
+        queue.extend((tick + 300, r) for r in bs.board.pop_reports())   # 0.3 s late
+        while queue and queue[0][0] <= tick:
+            late.status(queue.pop(0)[1])
+        vx, vy, wz = bs.sim.twist
+        late.pose(TrackedPose(bs.t, tuple(bs.sim.pose), (math.hypot(vx, vy), abs(wz))))
+        assert bs.t < 60.0, 'the program did not finish'
+    assert set(late.segment_end) == set(prompt.segment_end) == {0, 1}
+    for index, pose in prompt.segment_end.items():
+        assert late.segment_end[index] == pose
+    assert late.final == prompt.final
+
+
 def test_the_tracker_ignores_other_programs(params, model):
     path = program_for_path(plan_path(params, [Segment('rotate', angle=1e-3)], margin=MARGIN),
                             model, program_id=42)

@@ -13,6 +13,7 @@ are the same however late the messages arrive.  (A pose sensor with no
 twist counts as at rest.)
 """
 
+from collections import deque
 from dataclasses import dataclass
 import math
 
@@ -27,6 +28,8 @@ __all__ = ['ProgramTracker', 'REST_SPEED', 'TrackedPose']
 #: platform at rest is stuck, its twist exactly 0; a slow creep (1 nm/s moves 20 pm
 #: between two odom messages) is not rest.
 REST_SPEED = 0.0
+#: Poses kept to match with a segment end reported late: 8 s at the demo's 500 Hz odom.
+HISTORY = 4096
 
 
 @dataclass(frozen=True)
@@ -62,6 +65,7 @@ class ProgramTracker:
         self.block_index = -1
         self.revolutions = 0.0      # of the current block
         self.latest = None          # newest TrackedPose
+        self._rest = deque(maxlen=HISTORY)   # recent poses at rest, in arrival order
         self.done_t = None          # board time of PROGRAM_DONE
         self.final = None           # TrackedPose at rest after the program
         self._segment_end_t = {}    # segment index -> board time its last block was done
@@ -100,27 +104,36 @@ class ProgramTracker:
         elif report.event == EV_STATE and report.state == ST_IDLE and self.stopped:
             self.done_t = report.t
             self.finished = True
-        self._match_poses()
+        self._match_poses(self._rest)
 
     def pose(self, tracked):
         """Take a :class:`TrackedPose` (from odom)."""
         self.latest = tracked
-        self._match_poses()
+        if tracked.at_rest:
+            self._rest.append(tracked)
+            self._match_poses((tracked,))
 
     def _finish(self, reason):
         self.failed = reason
         self.finished = True
 
-    def _match_poses(self):
-        pose = self.latest
-        if pose is None or not pose.at_rest:
+    def _match_poses(self, candidates):
+        """
+        Give each waiting segment end the first pose at rest stamped at or after it.
+
+        ``candidates``: the new pose, or every recent one when a board report has just
+        set a segment's end: odom and board/status arrive in either order, so the
+        match is by stamp, not by which message came first.
+        """
+        if not self._segment_end_t and (self.done_t is None or self.final is not None):
             return
         for index, t in list(self._segment_end_t.items()):
-            if pose.t >= t:
+            pose = _first_at_or_after(candidates, t)
+            if pose is not None:
                 self.segment_end[index] = pose
                 del self._segment_end_t[index]
-        if self.done_t is not None and self.final is None and pose.t >= self.done_t:
-            self.final = pose
+        if self.done_t is not None and self.final is None:
+            self.final = _first_at_or_after(candidates, self.done_t)
 
     # -- answers ---------------------------------------------------------------------------
     @property
@@ -151,3 +164,12 @@ class ProgramTracker:
         """Index of the segment running (the last one once done)."""
         index = self.path.segment_of_block(max(self.block_index, 0))
         return max(index, 0)
+
+
+def _first_at_or_after(poses, t):
+    """Return the earliest-stamped pose of ``poses`` stamped at or after ``t``, or None."""
+    best = None
+    for pose in poses:
+        if pose.t >= t and (best is None or pose.t < best.t):
+            best = pose
+    return best
