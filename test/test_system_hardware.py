@@ -340,7 +340,8 @@ def test_simulator_and_bridge_expose_the_same_motor_and_pose_graph(rig):
     finally:
         rc = stop_process(sim)
     assert rc == 0, rig.log('simulator')[-3000:]
-    simulator_only = {'/leg_forces', '/clock'}        # physics the hardware cannot measure
+    # physics the hardware cannot measure, and its markers
+    simulator_only = {'/leg_forces', '/leg_forces/markers', '/clock'}
     bridge_only = {'/pose_sensor/pose'}               # the external pose sensor (input)
     assert simulator_only <= set(sim_pub)
     assert {k: v for k, v in sim_pub.items() if k not in simulator_only} == hw_pub
@@ -352,6 +353,7 @@ def test_simulator_and_bridge_expose_the_same_motor_and_pose_graph(rig):
     assert hw_pub['/odom'] == ('nav_msgs/msg/Odometry',)
     assert hw_pub['/joint_states'] == ('sensor_msgs/msg/JointState',)
     assert hw_pub['/tf'] == ('tf2_msgs/msg/TFMessage',)
+    assert hw_pub['/robot_description'] == ('std_msgs/msg/String',)
 
 
 def test_pose_sensor_is_republished_as_odom_and_tf(rig):

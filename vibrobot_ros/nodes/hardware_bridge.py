@@ -58,6 +58,7 @@ from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from rclpy.time import Time
 from sensor_msgs.msg import JointState
+from std_msgs.msg import String
 from tf2_msgs.msg import TFMessage
 from vibrobot_interfaces.msg import BoardStatus, MotorCommand, StepProgram
 
@@ -67,6 +68,8 @@ from .common import (
     declare_platform_parameters, DEFAULT_QOS, double_descriptor, InputGuard, MOTOR_NAMES,
     run_until_signal, seconds_of, STATUS_QOS, yaw_of,
 )
+from .viz_messages import DESCRIPTION_QOS
+from ..description import robot_description
 from ..hardware.bridge import body_twist, BridgeCore, SPEED_SOURCES
 from ..hardware.serial_backend import SerialBackend
 
@@ -103,6 +106,10 @@ class HardwareBridgeNode(Node):
         self._odom_pub = self.create_publisher(Odometry, 'odom', DEFAULT_QOS)
         self._tf_pub = self.create_publisher(TFMessage, '/tf', DEFAULT_QOS)
         self._diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', DEFAULT_QOS)
+        # the robot's URDF, as the simulator publishes it (vibrobot_ros.description)
+        self._description_pub = self.create_publisher(String, 'robot_description',
+                                                      DESCRIPTION_QOS)
+        self._description_pub.publish(String(data=robot_description(self._params)))
         # raw: bytes that do not decode are refused here instead of stopping the node
         self._command_sub = self.create_subscription(
             MotorCommand, 'board/motor_command', self.motor_command_callback, DEFAULT_QOS,
@@ -195,6 +202,8 @@ class HardwareBridgeNode(Node):
         """Apply: the limits at once; a new board.command_timeout at the next connection."""
         _, _, params = check_platform_update(self._params, parameters)
         _, _, config = check_board_update(self, parameters)
+        if params is not None and params is not self._params:
+            self._description_pub.publish(String(data=robot_description(params)))
         self._params = params or self._params
         self._board_config = config or self._board_config
         self._core.set_limits(self._params, self._board_config)
