@@ -37,7 +37,9 @@ def rotate_frame(poly, angle, shift):
 
 def inside(poly, point, tol=1e-12):
     """Return True if ``point`` lies in the convex polygon (either orientation)."""
-    sides = [np.cross(poly[(i + 1) % len(poly)] - poly[i], point - poly[i])
+    def cross(u, v):
+        return u[0] * v[1] - u[1] * v[0]
+    sides = [cross(poly[(i + 1) % len(poly)] - poly[i], point - poly[i])
              for i in range(len(poly))]
     return all(v >= -tol for v in sides) or all(v <= tol for v in sides)
 
