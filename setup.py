@@ -22,6 +22,8 @@ console_scripts = [
     'hardware_bridge = vibrobot_ros.nodes.hardware_bridge:main',
     'vibrobot-hardware-bridge = vibrobot_ros.nodes.hardware_bridge:main',
     'vibrobot-planner = vibrobot_ros.nodes.planner:main',
+    'view = vibrobot_ros.nodes.view:main',
+    'vibrobot-view = vibrobot_ros.nodes.view:main',
 ]
 
 
@@ -52,10 +54,12 @@ setup(
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
         ('share/' + package_name, ['package.xml']),
         ('share/' + package_name + '/config', sorted(glob('config/*.yaml'))),
+        ('share/' + package_name + '/config/foxglove', sorted(glob('config/foxglove/*.json'))),
         ('share/' + package_name + '/launch', sorted(glob('launch/*.launch.py'))),
     ],
     include_package_data=False,
-    install_requires=['setuptools', 'numpy', 'scipy', 'pyyaml', 'numba', 'mcap', 'pyserial'],
+    install_requires=['setuptools', 'numpy', 'scipy', 'pyyaml', 'numba', 'mcap', 'pyserial',
+                      'foxglove-sdk'],
     zip_safe=False,
     maintainer='vibrobot_ros maintainers',
     maintainer_email='maintainers@vibrobot-ros.invalid',

@@ -20,6 +20,8 @@ The launch arguments:
   installed ``config/platform.yaml``).
 - ``pose_topic``: the external pose sensor's geometry_msgs/PoseStamped topic
   (hardware only).
+- ``view`` (``false``) and ``view_port`` (8765): also run the ``view`` node, a Foxglove
+  WebSocket server on 127.0.0.1 (as ``vibrobot bringup --view``).
 """
 
 import os
@@ -56,6 +58,10 @@ def _nodes(context):
                 'port': context.launch_configurations['port'],
                 'pose_topic': context.launch_configurations['pose_topic'],
             }]))
+    if context.launch_configurations['view'].lower() in ('true', '1'):
+        nodes.append(Node(package='vibrobot_ros', executable='view', name='view',
+                          output='screen',
+                          parameters=[{'port': int(context.launch_configurations['view_port'])}]))
     return nodes
 
 
@@ -74,5 +80,10 @@ def generate_launch_description():
         DeclareLaunchArgument('pose_topic', default_value='pose_sensor/pose',
                               description='external pose sensor topic, PoseStamped '
                                           '(backend:=hardware)'),
+        DeclareLaunchArgument('view', default_value='false', choices=['true', 'false'],
+                              description='also start the view node (Foxglove WebSocket '
+                                          'server on 127.0.0.1)'),
+        DeclareLaunchArgument('view_port', default_value='8765',
+                              description='port of the view node'),
         OpaqueFunction(function=_nodes),
     ])

@@ -78,10 +78,12 @@ PY_DEPS=(
     numpy scipy pyyaml numba matplotlib
     mcap                        # rosbag2 MCAP recordings (vibrobot record/plot)
     pyserial                    # hardware bridge: serial port to the motor board
+    foxglove-sdk                # view node: Foxglove WebSocket server, schemas, layouts
     pytest hypothesis flake8 flake8-quotes flake8-import-order pydocstyle
     pytest-xdist                # tests: the modules run on both cores (scripts/test.sh)
     rosbags                     # tests only: an independent rosbag2 reader opens our bags
     urdf-parser-py              # tests only: the URDF parses as ROS parses it (urdfdom_py)
+    websockets protobuf         # tests only: a Foxglove protocol client decodes the view
     'setuptools>=64' wheel      # editable install without build isolation
 )
 REQS=("${ROS_RUNTIME[@]}" "${ROS_BUILD[@]}" "${PY_DEPS[@]}")

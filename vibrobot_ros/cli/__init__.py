@@ -27,6 +27,7 @@ SUBCOMMANDS = {
     'reproduce': 'reproduce',
     'demo': 'demo',
     'bringup': 'bringup',
+    'view': 'view',
 }
 
 
@@ -56,6 +57,8 @@ EXIT_CODES = {
                    'still written')),
     'bringup': ((0, 'stopped by Ctrl-C / SIGTERM'), (1, 'a node exited on its own (named)'),
                 (2, _BAD_INPUT)),
+    'view': ((0, 'stopped by Ctrl-C / SIGTERM'),
+             (2, _BAD_INPUT + ', or the port cannot be served (e.g. in use)')),
 }
 
 

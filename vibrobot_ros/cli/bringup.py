@@ -11,12 +11,14 @@ the same.  If a node exits on its own, the others are stopped, the node and
 the last line of its log are named, and the exit status is 1.
 """
 
+import math
 import os
 import signal
 import sys
 import time
 
 from .processes import check_domain_id, node_environment, ProcessGroup
+from .view import add_view_arguments, start_view
 
 __all__ = ['add_parser', 'run']
 
@@ -37,6 +39,9 @@ def add_parser(subparsers, common):
                    help='folder for one log file per node (default: a new bringup_<time>/)')
     p.add_argument('--domain-id', type=int, default=None,
                    help="ROS_DOMAIN_ID for all processes (default: the environment's)")
+    p.add_argument('--real-time-factor', type=float, default=1.0, metavar='F',
+                   help='simulator pacing: 1 = wall clock (default), 0 = as fast as possible')
+    add_view_arguments(p)
     p.set_defaults(run=run)
     return p
 
@@ -46,6 +51,8 @@ def run(args, params):
     if args.backend == 'hardware' and not args.port:
         raise ValueError('--backend hardware needs --port DEVICE (the motor board)')
     check_domain_id(args.domain_id)
+    if not (math.isfinite(args.real_time_factor) and args.real_time_factor >= 0.0):
+        raise ValueError(f'--real-time-factor {args.real_time_factor!r}: must be >= 0')
     log_dir = os.path.abspath(args.log_dir or time.strftime('bringup_%Y%m%d-%H%M%S'))
     os.makedirs(log_dir, exist_ok=True)
     params_file = os.path.join(log_dir, 'params.yaml')
@@ -58,9 +65,11 @@ def run(args, params):
     status = 0
     try:
         backend = BACKENDS[args.backend]
-        extra = ['-p', f'port:={args.port}'] if args.backend == 'hardware' else []
+        extra = (['-p', f'port:={args.port}'] if args.backend == 'hardware' else
+                 ['-p', f'real_time_factor:={float(args.real_time_factor)}'])
         for name, more in ((backend, extra), ('driver', []), ('planner', [])):
             group.start_node(name, ['--params-file', params_file, *more])
+        start_view(group, args)
         print(f'vibrobot bringup: {backend}, driver, planner running (logs in {log_dir}); '
               'Ctrl-C stops them', flush=True)
         while not stop:

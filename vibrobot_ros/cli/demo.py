@@ -35,6 +35,7 @@ import time
 import yaml
 
 from .processes import check_domain_id, node_environment, ProcessGroup
+from .view import add_view_arguments, start_view
 from ..params import BOARD_SECTION, PARAMETER_SCHEMA
 from ..planning.limits import check_path_length, check_plan_size, MAX_PATH_LENGTH_M
 
@@ -98,6 +99,7 @@ def add_parser(subparsers, common):
     p.add_argument('--max-path-length', type=float, default=MAX_PATH_LENGTH_M, metavar='M',
                    help='refuse paths whose translations add up to more (default '
                         f'{MAX_PATH_LENGTH_M:g} m)')
+    add_view_arguments(p)
     p.set_defaults(run=run)
     return p
 
@@ -220,6 +222,7 @@ def _demo(args, params, segments, plan, max_step, seconds, path_file, out, domai
             '-p', f'speed_margin:={PLANNER_SPEED_MARGIN}',
             '-p', f'goal_tolerance_m:={GOAL_TOLERANCE_M}',
             '-p', f'goal_tolerance_rad:={GOAL_TOLERANCE_RAD}'])
+        start_view(group, args)
         outcome, failure, cancelled = _run_goal(env, group, segments, plan, max_step, args,
                                                 interrupted)
     except KeyboardInterrupt:
@@ -230,7 +233,7 @@ def _demo(args, params, segments, plan, max_step, seconds, path_file, out, domai
         if interrupted:
             print('vibrobot demo: interrupted: stopping the nodes', file=sys.stderr, flush=True)
         # Nodes first (their last messages are recorded), the recorder last.
-        for name in ('planner', 'driver', 'simulator'):
+        for name in ('view', 'planner', 'driver', 'simulator'):
             group.stop(name)
         group.stop('recorder')
         group.stop()

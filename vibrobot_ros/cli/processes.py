@@ -29,6 +29,7 @@ NODE_MODULES = {
     'driver': 'vibrobot_ros.nodes.driver',
     'planner': 'vibrobot_ros.nodes.planner',
     'hardware_bridge': 'vibrobot_ros.nodes.hardware_bridge',
+    'view': 'vibrobot_ros.nodes.view',
     'record': 'vibrobot_ros.cli',    # `python -m vibrobot_ros.cli record ...`
 }
 
