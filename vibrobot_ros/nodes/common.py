@@ -358,7 +358,7 @@ class StopRequest:
         self.signum = signum
 
 
-def run_until_signal(make_node, name, on_stop=None, args=None):
+def run_until_signal(make_node, name, on_stop=None, args=None, spin=None):
     """
     Run the node ``make_node()`` builds until SIGINT/SIGTERM; return the exit status.
 
@@ -367,7 +367,9 @@ def run_until_signal(make_node, name, on_stop=None, args=None):
     flag that the spin loop checks at least every 0.1 s; then ``on_stop(node)``
     runs (best effort: e.g. 0 V to the motors), the node is destroyed and rclpy
     shuts down.  Exit status 0, or 2 with a one-line message for invalid
-    parameters at start-up (``name`` names the program in it).
+    parameters at start-up (``name`` names the program in it).  ``spin(node,
+    executor, stopped)``, if given, replaces the spin loop; it returns once
+    ``stopped()`` is true.
     """
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     stop = StopRequest()
@@ -384,6 +386,8 @@ def run_until_signal(make_node, name, on_stop=None, args=None):
         # garbage collection would scan again: moved out of its reach, so that a
         # collection does not stall the node's control loop.
         gc.freeze()
+        if spin is not None:
+            spin(node, executor, lambda: stop.signum is not None)
         while stop.signum is None:
             executor.spin_once(timeout_sec=0.1)
     except (KeyboardInterrupt, ExternalShutdownException):

@@ -29,6 +29,7 @@ logged).
 """
 
 import math
+import time
 
 import foxglove
 from foxglove.channels import PoseInFrameChannel, SceneUpdateChannel
@@ -96,7 +97,7 @@ class _Robot:
             self.relays[name] = relay
         node._keep.append(node.create_subscription(
             FollowPath.Impl.FeedbackMessage, prefix + 'follow_path/_action/feedback',
-            self.feedback_callback, 10))
+            self.feedback_callback, LATEST_QOS))
         base = node.resolve_topic_name(prefix + 'view').rsplit('/', 1)[0]
         self.scene = SceneUpdateChannel(f'{base}/view/scene', context=context)
         self.pose = PoseInFrameChannel(f'{base}/view/pose', context=context)
@@ -109,12 +110,14 @@ class _Robot:
         self._odom = None
         self._stamp_ns = -1
         self._feedback = None
+        self.feedbacks = 0
         self._listener = listener
         self._logger = node.get_logger()
 
     def feedback_callback(self, msg):
         """Keep the planner's newest feedback."""
         self._feedback = msg.feedback
+        self.feedbacks += 1
 
     def _update_robot(self):
         data = self.relays['robot_description'].latest
@@ -193,7 +196,7 @@ class ViewNode(Node):
         except Exception as exc:  # noqa: BLE001 -- the SDK raises RuntimeError subclasses
             raise ValueError(f"cannot serve on {address}:{port} (parameters 'address', "
                              f"'port'): {exc}") from None
-        self._timer = self.create_timer(1.0 / get('rate_hz'), self.timer_callback)
+        self.period = 1.0 / get('rate_hz')
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.add_post_set_parameters_callback(self._post_set_parameters)
         topics = ', '.join(robot.relays['odom'].topic.rsplit('/', 1)[0] or '/'
@@ -235,14 +238,18 @@ class ViewNode(Node):
     def _post_set_parameters(self, parameters):
         for p in parameters:
             if p.name == 'rate_hz':
-                self._timer.cancel()
-                self.destroy_timer(self._timer)
-                self._timer = self.create_timer(1.0 / p.value, self.timer_callback)
+                self.period = 1.0 / p.value
 
     @property
     def port(self):
         """The port the server listens on."""
         return self._server.port
+
+    @property
+    def taken(self):
+        """Messages taken from the middleware so far (all subscriptions)."""
+        relays = [r for robot in self._robots for r in robot.relays.values()] + [self._tf]
+        return sum(r.received for r in relays) + sum(r.feedbacks for r in self._robots)
 
     def timer_callback(self):
         """Display tick: forward and draw what arrived since the last one."""
@@ -264,9 +271,36 @@ class ViewNode(Node):
         return super().destroy_node()
 
 
+def spin_at_display_rate(node, executor, stopped):
+    """
+    Take the messages once per display tick, then draw: the node sleeps in between.
+
+    Every subscription holds one sample (best effort, depth 1), so what arrives
+    between two ticks replaces what was there in the middleware, and this process
+    wakes ``rate_hz`` times a second instead of once per message (2,000 a second
+    from a simulator publishing at 500 Hz).  A tick that comes late is not caught up.
+    """
+    due = time.monotonic()
+    while not stopped():
+        now = time.monotonic()
+        if now < due:
+            time.sleep(min(due - now, 0.1))
+            continue
+        due = max(due + node.period, now)
+        # One wait for the middleware, then its ready callbacks (the executor keeps the
+        # wait's results between spin_once calls); stop at the first call that takes no
+        # message, as each further call waits again.
+        while True:
+            taken = node.taken
+            executor.spin_once(timeout_sec=0.0)
+            if node.taken == taken:
+                break
+        node.timer_callback()
+
+
 def main(args=None):
     """Run the view node until SIGINT/SIGTERM; return the exit status."""
-    return run_until_signal(ViewNode, 'view', args=args)
+    return run_until_signal(ViewNode, 'view', args=args, spin=spin_at_display_rate)
 
 
 if __name__ == '__main__':
