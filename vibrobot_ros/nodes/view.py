@@ -262,10 +262,9 @@ class ViewNode(Node):
         server = getattr(self, '_server', None)
         if server is not None:
             relays = [r for robot in self._robots for r in robot.relays.values()] + [self._tf]
-            received = sum(r.received for r in relays)
             sent = sum(r.forwarded for r in relays)
-            self.get_logger().info(f'relayed {sent} of {received} messages (the others were '
-                                   'older than the newest at a display tick)')
+            self.get_logger().info(f'relayed {sent} messages (each the newest at a display '
+                                   'tick; the middleware kept one sample per topic)')
             server.stop()
             self._server = None
         return super().destroy_node()
