@@ -1,7 +1,7 @@
 """
 ``vibrobot view [--port N] [--namespace NS ...]``: watch a running graph in the Foxglove app.
 
-Runs the ``view`` node (:mod:`vibrobot_ros.nodes.view`) in this process until Ctrl-C
+Runs the ``view`` node (vibrobot_ros.nodes.view) in this process until Ctrl-C
 (or SIGTERM): it subscribes to the robot's topics on the ROS domain and serves them on
 a Foxglove WebSocket server at ws://127.0.0.1:PORT, at display rates; open that in the
 Foxglove app and import config/foxglove/vibrobot_layout.json.  ``vibrobot bringup
@@ -72,7 +72,7 @@ def add_parser(subparsers, common):
     p = subparsers.add_parser(
         'view', parents=[common],
         help='serve the running robot to the Foxglove app (WebSocket, localhost)',
-        description=__doc__.split('\n\n')[1].replace('\n', ' '))
+        description=__doc__.split('\n\n')[1].replace('\n', ' ').replace('``', ''))
     p.add_argument('--port', type=int, default=DEFAULT_PORT,
                    help=f'TCP port on 127.0.0.1 (default {DEFAULT_PORT}; 0: a free one)')
     p.add_argument('--rate', type=float, default=None, metavar='HZ',
