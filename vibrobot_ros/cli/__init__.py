@@ -28,6 +28,7 @@ SUBCOMMANDS = {
     'study': 'study',
     'demo': 'demo',
     'bringup': 'bringup',
+    'view': 'view',
 }
 
 
@@ -63,6 +64,8 @@ EXIT_CODES = {
                    'still written')),
     'bringup': ((0, 'stopped by Ctrl-C / SIGTERM'), (1, 'a node exited on its own (named)'),
                 (2, _BAD_INPUT)),
+    'view': ((0, 'stopped by Ctrl-C / SIGTERM'),
+             (2, _BAD_INPUT + ', or the port cannot be served (e.g. in use)')),
 }
 
 

@@ -30,6 +30,7 @@ NODE_MODULES = {
     'planner': 'vibrobot_ros.nodes.planner',
     'velocity': 'vibrobot_ros.nodes.velocity',
     'hardware_bridge': 'vibrobot_ros.nodes.hardware_bridge',
+    'view': 'vibrobot_ros.nodes.view',
     'record': 'vibrobot_ros.cli',    # `python -m vibrobot_ros.cli record ...`
 }
 

@@ -434,7 +434,7 @@ class StopRequest:
         self.signum = signum
 
 
-def run_until_signal(make_node, name, on_stop=None, args=None, done=None):
+def run_until_signal(make_node, name, on_stop=None, args=None, done=None, spin=None):
     """
     Run the node ``make_node()`` builds until SIGINT/SIGTERM; return the exit status.
 
@@ -448,7 +448,8 @@ def run_until_signal(make_node, name, on_stop=None, args=None, done=None):
     logs ``finished cleanly``; ``done(node)``, if given, ends the loop too
     when it returns True (checked as often).  Exit status 0, or 2 with a
     one-line message for invalid parameters at start-up (``name`` names the
-    program in it).
+    program in it).  ``spin(node, executor, stopped)``, if given, replaces
+    the spin loop; it returns once ``stopped()`` is true.
     """
     stop = StopRequest()
     signal.signal(signal.SIGINT, stop)
@@ -465,6 +466,8 @@ def run_until_signal(make_node, name, on_stop=None, args=None, done=None):
         # garbage collection would scan again: moved out of its reach, so that a
         # collection does not stall the node's control loop.
         gc.freeze()
+        if spin is not None:
+            spin(node, executor, lambda: stop.signum is not None)
         while stop.signum is None and not (done is not None and done(node)):
             executor.spin_once(timeout_sec=0.1)
     except (KeyboardInterrupt, ExternalShutdownException):
