@@ -329,10 +329,14 @@ def test_simulator_and_bridge_expose_the_same_motor_and_pose_graph(rig):
         except Exception:  # noqa: BLE001 -- the node is not discovered yet
             return {}
     try:
+        # every publisher of either node discovered, not just the first few
         assert client.spin_until(
-            lambda: {'/leg_forces', '/clock', '/odom', '/tf', '/board/status'}
+            lambda: {'/leg_forces', '/leg_forces/markers', '/clock', '/odom', '/tf',
+                     '/board/status', '/robot_description', '/joint_states'}
             <= set(graph('simulator', '/sim', 'pub'))
-            and '/board/program' in graph('simulator', '/sim', 'sub'), TIMEOUT), \
+            and '/board/program' in graph('simulator', '/sim', 'sub')
+            and {'/robot_description', '/odom', '/board/status'}
+            <= set(graph('hardware_bridge', '/', 'pub')), TIMEOUT), \
             rig.log('simulator')
         sim_pub, sim_sub = graph('simulator', '/sim', 'pub'), graph('simulator', '/sim', 'sub')
         hw_pub, hw_sub = graph('hardware_bridge', '/', 'pub'), graph('hardware_bridge', '/',
