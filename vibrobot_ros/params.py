@@ -242,16 +242,26 @@ def _unwrap_ros_parameters(data, path):
     return data
 
 
-def read_yaml_mapping(path):
-    """Read a parameter YAML file into a flat dict; malformed YAML is a ValueError."""
+def read_yaml(path, what, error=ValueError):
+    """
+    Return the parsed YAML of ``path``; ``error`` (a ValueError) names the file if it fails.
+
+    ``what`` says which file it is in the message (e.g. 'parameter file').  The one
+    reader of every YAML file the package takes: parameters, paths, worlds, studies.
+    """
     import yaml
     try:
         with open(path, encoding='utf-8') as stream:
-            data = yaml.safe_load(stream)
+            return yaml.safe_load(stream)
     except yaml.YAMLError as exc:
-        raise ValueError(f'{path}: malformed YAML: {exc}') from None
+        raise error(f'{path}: malformed YAML: {exc}') from None
     except OSError as exc:
-        raise ValueError(f'{path}: cannot read parameter file: {exc.strerror}') from None
+        raise error(f'{path}: cannot read {what}: {exc.strerror}') from None
+
+
+def read_yaml_mapping(path):
+    """Read a parameter YAML file into a flat dict; malformed YAML is a ValueError."""
+    data = read_yaml(path, 'parameter file')
     if data is None:
         data = {}
     return _unwrap_ros_parameters(data, path)

@@ -25,6 +25,7 @@ are accepted as numbers.
 import math
 
 from .planner import Segment
+from ..params import read_yaml
 
 __all__ = ['PATH_OPTIONS', 'SEGMENT_KEYS', 'load_path', 'parse_path']
 
@@ -109,12 +110,5 @@ def load_path(path):
     max_step).  Any problem (missing file, malformed YAML, unknown keys, bad
     values) raises ValueError naming the file and the place.
     """
-    import yaml
-    try:
-        with open(path, encoding='utf-8') as stream:
-            data = yaml.safe_load(stream)
-    except yaml.YAMLError as exc:
-        raise ValueError(f'{path}: malformed YAML: {exc}') from None
-    except OSError as exc:
-        raise ValueError(f'{path}: cannot read path file: {exc.strerror}') from None
+    data = read_yaml(path, 'path file')
     return parse_path(data, str(path))

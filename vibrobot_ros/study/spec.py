@@ -516,14 +516,8 @@ def parse_study(data, path='<study>', base_dir='.', config=None, overrides=()):
 
 def load_study(path, config=None, overrides=()):
     """Read and validate the study file ``path`` (see :func:`parse_study`); StudyError."""
-    import yaml
-    try:
-        with open(path, encoding='utf-8') as stream:
-            data = yaml.safe_load(stream)
-    except yaml.YAMLError as exc:
-        raise StudyError(f'{path}: malformed YAML: {exc}') from None
-    except OSError as exc:
-        raise StudyError(f'{path}: cannot read the study file: {exc.strerror}') from None
+    from ..params import read_yaml
+    data = read_yaml(path, 'the study file', StudyError)
     if data is None:
         raise StudyError(f'{path}: the study file is empty')
     return parse_study(data, path, os.path.dirname(os.path.abspath(path)), config, overrides)

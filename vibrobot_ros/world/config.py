@@ -20,7 +20,7 @@ import math
 import re
 
 from .geometry import base_polygon, outside, separation
-from ..params import load_params, PARAMETER_SCHEMA
+from ..params import load_params, PARAMETER_SCHEMA, read_yaml
 
 __all__ = ['PlatformSpec', 'WorldConfig', 'load_world', 'world_from_mapping']
 
@@ -142,12 +142,5 @@ def world_from_mapping(data, source='world', base_config=None):
 
 def load_world(path, base_config=None):
     """Read and validate a world file (YAML); ValueError names any problem."""
-    import yaml
-    try:
-        with open(path, encoding='utf-8') as stream:
-            data = yaml.safe_load(stream)
-    except yaml.YAMLError as exc:
-        raise ValueError(f'{path}: malformed YAML: {exc}') from None
-    except OSError as exc:
-        raise ValueError(f'{path}: cannot read the world file: {exc.strerror}') from None
+    data = read_yaml(path, 'the world file')
     return world_from_mapping(data, source=str(path), base_config=base_config)
