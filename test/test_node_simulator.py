@@ -415,7 +415,10 @@ def test_leg_force_markers_show_the_leg_forces(make):
                                  RECORD_QOS)
     h.helper.create_subscription(LegForces, 'leg_forces', legs.append, RECORD_QOS)
     n = len(h.statuses)
-    h.program_pub.publish(program_msg(7, block_msg((-W, 0.0, W), 40, 0.0, 1)))
+    # 400 revolutions, about 2.4 s of simulation time, so some 20 samples of markers fall in
+    # the motion; the phase of the cycle at each sample depends on when the program arrives
+    # (the simulator runs free), and with only a few samples all of them can fall in a stick.
+    h.program_pub.publish(program_msg(7, block_msg((-W, 0.0, W), 400, 0.0, 1)))
     done = h.wait_event(BoardStatus.EVENT_PROGRAM_DONE, n)
     assert h.spin_until(lambda: markers and legs
                         and stamp(markers[-1].markers[0]) >= stamp(done))
