@@ -7,6 +7,7 @@ default folder name as the README gives it, and a Ctrl-C during the imports
 that ends with one line instead of a traceback.
 """
 
+import argparse
 import datetime
 import os
 import re
@@ -17,7 +18,7 @@ import time
 
 import pytest
 
-from vibrobot_ros.cli import EXIT_CODES, SUBCOMMANDS
+from vibrobot_ros.cli import build_parser, EXIT_CODES, main, SUBCOMMANDS
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 VIBROBOT = os.path.join(os.path.dirname(sys.executable), 'vibrobot')
@@ -39,20 +40,45 @@ def test_version():
     assert res.stdout.strip() == f'vibrobot {_version()}'
 
 
-@pytest.mark.parametrize('command', sorted(SUBCOMMANDS))
-def test_help_lists_the_exit_statuses(command):
-    res = _vibrobot(command, '--help')
+def _help(capsys, *args):
+    # in this process: main() as the console script calls it (a subprocess per subcommand
+    # would only measure Python's start-up again; test_version runs the script itself)
+    with pytest.raises(SystemExit) as exc:
+        main([*args, '--help'])
+    assert exc.value.code == 0
+    return capsys.readouterr().out
+
+
+def test_top_level_help_lists_every_subcommand():
+    res = _vibrobot('--help')
     assert res.returncode == 0
-    text = res.stdout
+    for name, (_, help_line) in SUBCOMMANDS.items():
+        assert re.search(rf'^\s+{re.escape(name)}\b', res.stdout, re.M), name
+    assert 'Traceback' not in res.stderr
+
+
+def test_the_help_lines_are_the_modules_own():
+    # vibrobot --help shows SUBCOMMANDS' lines without importing the modules; each module
+    # gives its own parser a help line, and the two must not drift apart
+    full = build_parser(commands=set(SUBCOMMANDS))
+    sub = next(a for a in full._actions if isinstance(a, argparse._SubParsersAction))
+    own = {action.dest: action.help for action in sub._choices_actions}
+    assert own == {name: help_line for name, (_, help_line) in SUBCOMMANDS.items()}
+
+
+@pytest.mark.parametrize('command', sorted(SUBCOMMANDS))
+def test_help_lists_the_exit_statuses(command, capsys):
+    text = _help(capsys, command)
     assert 'exit status:' in text
     tail = text[text.index('exit status:'):]
     for code, _ in EXIT_CODES[command]:
         assert re.search(rf'^\s+{code}\s+\S', tail, re.M), (code, tail)
     assert '``' not in text and ':mod:' not in text and ':data:' not in text
+    assert '--config' in text and '--set' in text
 
 
-def test_demo_help_is_whole_sentences():
-    text = _vibrobot('demo', '--help').stdout
+def test_demo_help_is_whole_sentences(capsys):
+    text = _help(capsys, 'demo')
     description = text.split('options:')[0]
     assert not description.rstrip().endswith(':')
     for name in ('recording/', 'plots/', 'summary.json', 'params.yaml', 'logs/'):
@@ -75,10 +101,10 @@ def test_record_default_folder_is_the_readmes():
     ('inverse', '--step', '5e-7'),
     ('inverse', '--step', '5e-6'),
 ])
-def test_one_spelling_of_micrometres(args):
-    res = _vibrobot(*args)
-    assert res.returncode in (0, 2)
-    text = res.stdout + res.stderr
+def test_one_spelling_of_micrometres(args, capsys):
+    assert main(list(args)) in (0, 2)
+    out = capsys.readouterr()
+    text = out.out + out.err
     assert 'µm' in text
     assert not re.search(r'\d um\b|\[um\]', text), text
 

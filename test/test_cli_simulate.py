@@ -10,7 +10,7 @@ import sys
 import pytest
 
 from vibrobot_ros.analysis import omega_tip, x_total
-from vibrobot_ros.cli import main, SUBCOMMANDS
+from vibrobot_ros.cli import main
 from vibrobot_ros.params import load_params
 
 RPM = 2 * math.pi / 60
@@ -108,14 +108,19 @@ def test_phase_argument_breaks_symmetry(capsys):
     (['--voltage', 'D=1e6', '--duration', '1'], '--voltage'),
     (['--motor', 'D=100', '--duration', '1', '--config', '/nonexistent.yaml'], 'nonexistent'),
 ])
-def test_bad_arguments_exit_2_with_one_line(args, needle):
-    proc = subprocess.run([sys.executable, '-m', 'vibrobot_ros.cli', 'simulate', *args],
-                          capture_output=True, text=True, timeout=120)
-    assert proc.returncode == 2
-    lines = proc.stderr.strip().splitlines()
-    assert len(lines) == 1, proc.stderr
+def test_bad_arguments_exit_2_with_one_line(args, needle, capsys):
+    # in-process, main() as the console script calls it (test_malformed_config_is_one_line
+    # _error below runs a child process)
+    try:
+        status = main(['simulate', *args])
+    except SystemExit as exc:     # argparse's own errors
+        status = exc.code
+    err = capsys.readouterr().err
+    assert status == 2
+    lines = err.strip().splitlines()
+    assert len(lines) == 1, err
     assert needle in lines[0]
-    assert 'Traceback' not in proc.stderr
+    assert 'Traceback' not in err
 
 
 def test_malformed_config_is_one_line_error(tmp_path):
@@ -125,14 +130,6 @@ def test_malformed_config_is_one_line_error(tmp_path):
                            str(bad)], capture_output=True, text=True, timeout=120)
     assert proc.returncode == 2
     assert 'malformed YAML' in proc.stderr and 'Traceback' not in proc.stderr
-
-
-@pytest.mark.parametrize('command', sorted(SUBCOMMANDS))
-def test_help_of_every_subcommand(command):
-    proc = subprocess.run([sys.executable, '-m', 'vibrobot_ros.cli', command, '--help'],
-                          capture_output=True, text=True, timeout=120)
-    assert proc.returncode == 0
-    assert '--config' in proc.stdout and '--set' in proc.stdout
 
 
 @pytest.mark.parametrize('args, needle', [

@@ -16,19 +16,30 @@ import sys
 
 __all__ = ['EXIT_CODES', 'main', 'SUBCOMMANDS', 'version']
 
-# name -> module (relative to this package) that provides add_parser() and run()
+# name -> (module relative to this package that provides add_parser() and run(), the
+# one-line help of ``vibrobot --help``).  Only the module of the subcommand being run is
+# imported: the physics core, numba and rclpy take a second or more of CPU to import, and
+# ``vibrobot --help`` or ``vibrobot plot`` need none of the others.  The help lines here
+# are the ones each module gives its own parser (a test keeps them equal).
 SUBCOMMANDS = {
-    'analyze': 'analyze',
-    'simulate': 'simulate',
-    'inverse': 'inverse',
-    'board-emulator': 'board_emulator',
-    'record': 'record',
-    'plot': 'plot',
-    'reproduce': 'reproduce',
-    'study': 'study',
-    'demo': 'demo',
-    'bringup': 'bringup',
-    'view': 'view',
+    'analyze': ('analyze', 'critical speeds and per-cycle steps of pure translation and '
+                           'rotation'),
+    'simulate': ('simulate', 'run the 3-DOF platform simulation from rest'),
+    'inverse': ('inverse', 'motor speed for a requested step per cycle (Newton-Raphson, '
+                           'Sec. 8)'),
+    'board-emulator': ('board_emulator', 'emulate the motor board on a pseudo-terminal (for '
+                                         'the hardware bridge)'),
+    'record': ('record', 'record live ROS 2 topics into a rosbag2 (MCAP) bag'),
+    'plot': ('plot', 'plot a recording: pose (Figs. 18-19), leg forces (Fig. 13), motor '
+                     'speeds'),
+    'reproduce': ('reproduce', "regenerate the paper's figures and compare its numbers with "
+                               'ours'),
+    'study': ('study', 'parameter sweeps and Monte Carlo studies, local or on a Dask cluster'),
+    'demo': ('demo', 'run simulator, driver and planner on the Sec. 8 path; record and plot '
+                     'it'),
+    'bringup': ('bringup', 'start driver, planner, velocity and the simulator or the hardware '
+                           'bridge'),
+    'view': ('view', 'serve the running robot to the Foxglove app (WebSocket, localhost)'),
 }
 
 
@@ -128,8 +139,23 @@ def _common_parser():
     return common
 
 
-def build_parser():
-    """Build the argument parser with every available subcommand."""
+def _chosen_command(argv):
+    """Return the subcommand named on the command line (the first word that is one), or None."""
+    for word in sys.argv[1:] if argv is None else argv:
+        if word in SUBCOMMANDS:
+            return word
+        if not word.startswith('-'):
+            return None       # not a subcommand: argparse says so
+    return None
+
+
+def build_parser(argv=None, commands=None):
+    """
+    Build the argument parser.
+
+    The subcommands in ``commands`` (default: the one named in ``argv``) get their full
+    parser, which imports their module; the others only their name and help line.
+    """
     parser = argparse.ArgumentParser(
         prog='vibrobot',
         description='Simulate and analyse the vibration-microactuator platform of '
@@ -140,7 +166,12 @@ def build_parser():
     parser.add_argument('--version', action='version', version=f'vibrobot {version()}')
     sub = parser.add_subparsers(dest='command', metavar='COMMAND', required=True)
     common = _common_parser()
-    for name, module_name in SUBCOMMANDS.items():
+    if commands is None:
+        commands = {_chosen_command(argv)}
+    for name, (module_name, help_line) in SUBCOMMANDS.items():
+        if name not in commands:
+            sub.add_parser(name, help=help_line)
+            continue
         try:
             module = importlib.import_module(f'.{module_name}', __name__)
         except ImportError as exc:  # a subcommand whose optional deps are missing
@@ -162,7 +193,7 @@ def main(argv=None):
     one line, not a traceback.
     """
     try:
-        parser = build_parser()
+        parser = build_parser(argv)
         args = parser.parse_args(argv)
     except KeyboardInterrupt:
         print('vibrobot: interrupted while starting; nothing was done', file=sys.stderr)
