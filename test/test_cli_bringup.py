@@ -20,6 +20,7 @@ from rclpy.action import ActionClient
 
 from sensor_msgs.msg import JointState  # noqa: I100 -- ROS messages after rclpy
 from vibrobot_interfaces.action import FollowPath
+from vibrobot_ros.cli import main
 
 VIBROBOT = os.path.join(os.path.dirname(sys.executable), 'vibrobot')
 
@@ -90,15 +91,21 @@ def test_bringup_hardware_swaps_in_the_bridge(ros_env, tmp_path):
         board.wait(timeout=20)
 
 
-def test_bringup_hardware_needs_a_port(ros_env, tmp_path):
-    proc = subprocess.run([VIBROBOT, 'bringup', '--backend', 'hardware', '--log-dir',
-                           str(tmp_path)], env=ros_env(), capture_output=True, text=True,
-                          timeout=60)
-    assert proc.returncode == 2 and '--port' in proc.stderr
+def _refused(capsys, *args):
+    # in-process, main() as the console script calls it: refused before anything starts
+    try:
+        status = main(['bringup', *args])
+    except SystemExit as exc:     # argparse's own errors
+        status = exc.code
+    assert status == 2
+    return capsys.readouterr().err
+
+
+def test_bringup_hardware_needs_a_port(capsys, tmp_path):
+    assert '--port' in _refused(capsys, '--backend', 'hardware', '--log-dir', str(tmp_path))
+    assert not os.listdir(tmp_path), 'nothing started, no log written'
 
 
 @pytest.mark.parametrize('backend', ['moon'])
-def test_bringup_unknown_backend_is_refused(ros_env, backend):
-    proc = subprocess.run([VIBROBOT, 'bringup', '--backend', backend], env=ros_env(),
-                          capture_output=True, text=True, timeout=60)
-    assert proc.returncode == 2 and 'invalid choice' in proc.stderr
+def test_bringup_unknown_backend_is_refused(capsys, backend):
+    assert 'invalid choice' in _refused(capsys, '--backend', backend)

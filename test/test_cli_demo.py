@@ -34,6 +34,7 @@ from nav_msgs.msg import Odometry  # noqa: I100 -- ROS messages after rclpy
 from sensor_msgs.msg import JointState
 from vibrobot_interfaces.msg import LegForces
 
+from vibrobot_ros.cli import main
 from vibrobot_ros.cli.demo import DEMO_PUBLISH_RATE_HZ, GOAL_TOLERANCE_M
 from vibrobot_ros.recording import reader
 
@@ -286,7 +287,7 @@ def test_demo_names_a_node_that_dies_and_stops_the_others(ros_env, tmp_path):
 
 
 @pytest.mark.parametrize('case', ['non-empty', 'domain', 'timeout', 'long-path'])
-def test_demo_refuses_bad_input_before_starting_anything(ros_env, tmp_path, case):
+def test_demo_refuses_bad_input_before_starting_anything(tmp_path, case, capsys):
     out = tmp_path / 'out'
     args = ['--path', SHORT_PATH]
     if case == 'non-empty':
@@ -301,10 +302,11 @@ def test_demo_refuses_bad_input_before_starting_anything(ros_env, tmp_path, case
         path = tmp_path / 'km.yaml'
         path.write_text('segments:\n  - kind: translate\n    distance: 1000.0\n')
         args = ['--path', str(path)]
-    proc = subprocess.run([VIBROBOT, 'demo', '-o', str(out), *args], env=ros_env(),
-                          capture_output=True, text=True, timeout=300)
-    assert proc.returncode == 2, proc.stdout[-2000:] + proc.stderr[-2000:]
-    (line,) = proc.stderr.strip().splitlines()
+    # in-process, main() as the console script calls it: refused before anything starts
+    status = main(['demo', '-o', str(out), *args])
+    captured = capsys.readouterr()
+    assert status == 2, captured.out[-2000:] + captured.err[-2000:]
+    (line,) = captured.err.strip().splitlines()
     needle = {'non-empty': 'not empty', 'domain': '0-232', 'timeout': '--timeout',
               'long-path': '--max-path-length'}[case]
     assert needle in line

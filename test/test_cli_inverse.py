@@ -1,5 +1,11 @@
-"""``vibrobot inverse`` as a subprocess: JSON, human output, infeasible exit 2, --help, errors."""
+"""
+``vibrobot inverse``: JSON, human output, infeasible exit 2, --help, errors.
 
+In-process through main(), as the console script calls it; one test runs the script
+itself as a subprocess (a subprocess per case would mostly measure Python's start-up).
+"""
+
+import collections
 import json
 import os
 import subprocess
@@ -16,9 +22,19 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 VIBROBOT = os.path.join(ROOT, '.venv', 'bin', 'vibrobot')
 
 
-def _run(*args):
-    return subprocess.run([VIBROBOT, 'inverse', *args], capture_output=True, text=True,
-                          timeout=120, cwd=ROOT)
+Result = collections.namedtuple('Result', 'returncode stdout stderr')
+
+
+@pytest.fixture
+def run(capsys):
+    def go(*args):
+        try:
+            status = main(['inverse', *args])
+        except SystemExit as exc:     # argparse's --help and its own errors
+            status = exc.code
+        captured = capsys.readouterr()
+        return Result(status, captured.out, captured.err)
+    return go
 
 
 @pytest.fixture(scope='module')
@@ -26,8 +42,8 @@ def params():
     return load_params()
 
 
-def test_step_json(params):
-    res = _run('--step', '5e-7', '--json')
+def test_step_json(params, run):
+    res = run('--step', '5e-7', '--json')
     assert res.returncode == 0, res.stderr
     out = json.loads(res.stdout)
     assert out['feasible'] is True and out['kind'] == 'translation'
@@ -44,9 +60,9 @@ def test_step_json(params):
         5e-7, rel=1e-12)
 
 
-def test_rotation_json_both_senses(params):
-    ccw = json.loads(_run('--rotation', '1e-4', '--json').stdout)
-    cw_res = _run('--rotation=-1e-4', '--json')
+def test_rotation_json_both_senses(params, run):
+    ccw = json.loads(run('--rotation', '1e-4', '--json').stdout)
+    cw_res = run('--rotation=-1e-4', '--json')
     assert cw_res.returncode == 0, cw_res.stderr
     cw = json.loads(cw_res.stdout)
     assert ccw['feasible'] and cw['feasible'] and 'range_m' not in ccw
@@ -57,43 +73,43 @@ def test_rotation_json_both_senses(params):
         1e-4, rel=1e-12)
 
 
-def test_infeasible_exits_2_with_the_range(params):
+def test_infeasible_exits_2_with_the_range(params, run):
     rng = locomotion_range(params)
-    res = _run('--step', '5e-6', '--json')  # the paper's Sec. 8 step
+    res = run('--step', '5e-6', '--json')  # the paper's Sec. 8 step
     assert res.returncode == 2
     out = json.loads(res.stdout)
     assert out['feasible'] is False and out['omega_rpm'] is None
     assert out['range_m'] == [0.0, rng.step_max]
     assert '1.04564' in out['message']
-    text = _run('--step', '5e-6')
+    text = run('--step', '5e-6')
     assert text.returncode == 2
     assert 'feasible: false' in text.stdout and '1.04564 µm' in text.stdout
-    rot = _run('--rotation', '2e-4', '--json')
+    rot = run('--rotation', '2e-4', '--json')
     assert rot.returncode == 2 and json.loads(rot.stdout)['feasible'] is False
     assert json.loads(rot.stdout)['range_rad'][1] == locomotion_range(
         params, 'rotation').step_max
 
 
-def test_human_output(params):
-    res = _run('--step', '0.5e-6')
+def test_human_output(params, run):
+    res = run('--step', '0.5e-6')
     assert res.returncode == 0, res.stderr
     sol = inverse_step(params, 0.5e-6)
     assert f'{sol.omega_rpm:.4f} rpm' in res.stdout
     assert 'iterations' in res.stdout and 'achievable' in res.stdout
 
 
-def test_config_and_set(params):
-    res = _run('--step', '5e-7', '--json', '--set', 'mu=0.4')
+def test_config_and_set(params, run):
+    res = run('--step', '5e-7', '--json', '--set', 'mu=0.4')
     out = json.loads(res.stdout)
     other = params.replace(mu=0.4)
     assert out['range_m'][1] == locomotion_range(other).step_max
     assert out['omega_rpm'] == pytest.approx(inverse_step(other, 5e-7).omega_rpm, rel=1e-15)
-    margin = json.loads(_run('--step', '5e-7', '--json', '--margin', '0.1').stdout)
+    margin = json.loads(run('--step', '5e-7', '--json', '--margin', '0.1').stdout)
     assert margin['range_m'][1] == locomotion_range(params, margin=0.1).step_max
 
 
-def test_help():
-    res = _run('--help')
+def test_help(run):
+    res = run('--help')
     assert res.returncode == 0
     for word in ('--step', '--rotation', '--json', '--config', '--set', '--margin'):
         assert word in res.stdout
@@ -122,18 +138,19 @@ def test_bad_arguments(capsys, args, match):
 
 
 def test_bad_argument_subprocess():
-    res = _run('--step', '-1e-7')
+    res = subprocess.run([VIBROBOT, 'inverse', '--step', '-1e-7'], capture_output=True,
+                         text=True, timeout=120, cwd=ROOT)
     assert res.returncode == 2 and '--step' in res.stderr and res.stdout == ''
 
 
-def test_output_says_which_speed_margin(params):
+def test_output_says_which_speed_margin(params, run):
     # issue 17: 3 % here (the board's), 4 % in the planner node: each output says which
-    text = _run('--step', '5e-7').stdout
+    text = run('--step', '5e-7').stdout
     assert "speed margin 3 % below omega_tip (the board's speed_margin; the planner node " \
            'plans at 4 %' in text
-    out = json.loads(_run('--rotation', '1e-4', '--json').stdout)
+    out = json.loads(run('--rotation', '1e-4', '--json').stdout)
     assert out['margin'] == 0.03
-    assert json.loads(_run('--step', '5e-7', '--margin', '0.04', '--json').stdout)[
+    assert json.loads(run('--step', '5e-7', '--margin', '0.04', '--json').stdout)[
         'margin'] == 0.04
-    text = _run('--step', '5e-7', '--margin', '0.04').stdout
+    text = run('--step', '5e-7', '--margin', '0.04').stdout
     assert 'speed margin 4 % below omega_tip\n' in text
