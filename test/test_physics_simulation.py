@@ -11,11 +11,9 @@ LSODA; as eps -> 0 it converges to the exact law (a stuck platform creeps at ~ep
 import json
 import math
 import os
-import select
 import subprocess
 import sys
 import textwrap
-import time
 
 import numpy as np
 import pytest
@@ -594,120 +592,93 @@ def test_pivot_about_B_matches_reference(params):
 
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+_V = load_params().motor.V_nominal
+_W = 10218.0 * RPM
+
+# Inputs that must run to their end (no error, no tipping, finite poses): label -> run.
+# Run in one child interpreter, so that an integration that grinds to a halt (an event
+# loop that no longer advances time) fails these tests instead of stalling the suite.
+ISOLATED_RUNS = {}
+for _deg, _rpm in [(180.0, 10500.0), (90.0, 9500.0), (120.0, 9500.0), (30.0, 9500.0),
+                   (150.0, 10000.0)]:
+    ISOLATED_RUNS[f'D/F at {_rpm:.0f} rpm, D {_deg:.0f} deg ahead'] = dict(
+        duration=0.02, omega=(-_rpm * RPM, 0.0, _rpm * RPM),
+        phase=(math.radians(_deg), 0.0, 0.0), dt=2e-5)
+for _factor in (1.005, 1.02, 0.9):          # Sec. 7.2: non-synchronised actuators
+    ISOLATED_RUNS[f'voltages (-V, 0, {_factor} V)'] = dict(
+        duration=0.3, voltage=(-_V, 0.0, _factor * _V), dt=1e-3)
+for _phase in (0.05, 0.3):
+    ISOLATED_RUNS[f'voltages (-V, 0, V), D phase {_phase} rad'] = dict(
+        duration=0.2, voltage=(-_V, 0.0, _V), phase=(_phase, 0.0, 0.0), dt=1e-3)
+for _factor in (1.02, 0.95, 0.9):
+    ISOLATED_RUNS[f'speeds D = -10218 rpm, F = {_factor} x 10218 rpm'] = dict(
+        duration=0.1, omega=(-_W, 0.0, _factor * _W), dt=1e-3)
+
+# The child's CPU-time limit (RLIMIT_CPU): all the runs together take some 20-40 s of CPU
+# here, so a limit several times that only stops an integration that stalls.  CPU time,
+# not wall time, so a busy machine does not make the runs fail.
+ISOLATED_CPU_LIMIT_S = 300
+
 ISOLATED = textwrap.dedent("""
-    import json, sys
+    import json, sys, time
     from vibrobot_ros.params import load_params
     from vibrobot_ros.physics.simulation import PlatformSimulator, SimulationError
-    args = json.loads(sys.argv[1])
-    warm = PlatformSimulator(load_params())     # compile (or load) the kernels first
-    warm.set_motor_speeds((0.0, 0.0, 1000.0))
-    warm.advance(1e-3)
-    print('READY', flush=True)
-    sim = PlatformSimulator(load_params())
-    sim.reset(phases=args['phase'])
-    if args['omega'] is not None:
-        sim.set_motor_speeds(args['omega'])
-    else:
-        sim.set_voltages(args['voltage'])
-    out = {}
-    try:
-        while sim.t < args['duration'] - 1e-12:
-            sim.advance(args['dt'])
-    except SimulationError as exc:
-        out['error'] = str(exc)
-        out['events'] = sim.pop_events()[-4:]
-    out.update(t=sim.t, pose=sim.pose.tolist(), tipped=sim.tipped, state=sim.state)
-    print(json.dumps(out), flush=True)
+    for label, args in json.loads(sys.argv[1]).items():
+        start = time.process_time()
+        sim = PlatformSimulator(load_params())
+        sim.reset(phases=args.get('phase', (0.0, 0.0, 0.0)))
+        if args.get('omega') is not None:
+            sim.set_motor_speeds(args['omega'])
+        else:
+            sim.set_voltages(args['voltage'])
+        out = {'label': label}
+        try:
+            while sim.t < args['duration'] - 1e-12:
+                sim.advance(args['dt'])
+        except SimulationError as exc:
+            out['error'] = str(exc)
+            out['events'] = sim.pop_events()[-4:]
+        out.update(t=sim.t, pose=sim.pose.tolist(), tipped=sim.tipped, state=sim.state,
+                   cpu_s=time.process_time() - start)
+        print(json.dumps(out), flush=True)
 """)
 
 
-def _read_line(stream):
-    """
-    Read one line from a child's pipe without reading ahead.
+@pytest.fixture(scope='module')
+def isolated_runs():
+    """Run every ISOLATED_RUNS case in one child; label -> its result (missing: not reached)."""
+    import resource
 
-    communicate() reads the file descriptor directly, so output that a buffered
-    readline() had already pulled into the stream's buffer would be lost (a child
-    that finishes before the parent reads READY).
-    """
-    data = b''
-    while not data.endswith(b'\n'):
-        chunk = os.read(stream.fileno(), 1)
-        if not chunk:
-            break
-        data += chunk
-    return data.decode()
+    def limit_cpu():
+        resource.setrlimit(resource.RLIMIT_CPU, (ISOLATED_CPU_LIMIT_S, ISOLATED_CPU_LIMIT_S))
+
+    proc = subprocess.run([sys.executable, '-c', ISOLATED, json.dumps(ISOLATED_RUNS)],
+                          cwd=ROOT, text=True, capture_output=True, preexec_fn=limit_cpu,
+                          timeout=3600)
+    results = {}
+    for line in proc.stdout.splitlines():
+        out = json.loads(line)
+        results[out['label']] = out
+    return results, proc
 
 
-def _run_isolated(label, duration, omega=None, voltage=None, phase=(0.0, 0.0, 0.0), dt=2e-5,
-                  timeout=10.0, compile_timeout=600.0):
-    """
-    Run the default platform in a child interpreter; fail on an error or a hang.
-
-    The child first compiles the kernels (up to ``compile_timeout``), then has ``timeout``
-    seconds of wall time for the run; it is killed after that, so an integration that
-    grinds to a halt fails the test instead of stalling the suite.
-    """
-    args = json.dumps(dict(omega=None if omega is None else list(map(float, omega)),
-                           voltage=None if voltage is None else list(map(float, voltage)),
-                           phase=list(map(float, phase)), duration=duration, dt=dt))
-    proc = subprocess.Popen([sys.executable, '-c', ISOLATED, args], cwd=ROOT, text=True,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE)
-    try:
-        ready, _w, _x = select.select([proc.stdout], [], [], compile_timeout)
-        line = _read_line(proc.stdout) if ready else ''
-        if line.strip() != 'READY':
-            proc.kill()
-            _out, err = proc.communicate()
-            pytest.fail(f'{label}: the child did not start: {line!r} {err[-2000:]}')
-        start = time.perf_counter()
-        stdout, stderr = proc.communicate(timeout=timeout)
-    except subprocess.TimeoutExpired:
-        proc.kill()
-        proc.communicate()
-        pytest.fail(f'{label}: {duration} s of simulation did not finish in {timeout:.0f} s '
-                    f'of wall time (integration stalls)')
-    wall = time.perf_counter() - start
-    assert proc.returncode == 0, stderr[-2000:]
-    out = json.loads(stdout.strip().splitlines()[-1])
+@pytest.mark.parametrize('label', list(ISOLATED_RUNS))
+def test_valid_inputs_run_to_their_end(isolated_runs, label):
+    """Any phase difference or speed mismatch below tipping is a valid input: it must run."""
+    results, proc = isolated_runs
+    if label not in results:
+        why = (f'the child was stopped after {ISOLATED_CPU_LIMIT_S} s of CPU (an integration '
+               'that stalls)' if proc.returncode < 0 else f'exit status {proc.returncode}')
+        pytest.fail(f'{label}: not finished: {why}; {proc.stderr[-2000:]}')
+    out = results[label]
     if 'error' in out:
-        pytest.fail(f'{label}: {out["error"]}; last events {out["events"]} '
-                    f'(wall {wall:.1f} s)')
-    assert out['t'] >= duration - 1e-9
+        pytest.fail(f'{label}: {out["error"]}; last events {out["events"]}')
+    assert out['t'] >= ISOLATED_RUNS[label]['duration'] - 1e-9
     assert all(math.isfinite(v) for v in out['pose'])
     assert not out['tipped'], out
-    return out
-
-
-@pytest.mark.parametrize('phase_deg, rpm', [(180.0, 10500.0), (90.0, 9500.0), (120.0, 9500.0),
-                                            (30.0, 9500.0), (150.0, 10000.0)])
-def test_large_phase_difference_runs(platform, phase_deg, rpm):
-    """Any phase difference below tipping is a valid input: the run must not fail."""
-    w = rpm * RPM
-    assert w < an.omega_tip(platform)
-    _run_isolated(f'D/F at {rpm} rpm, D {phase_deg} deg ahead', 0.02, omega=(-w, 0.0, w),
-                  phase=(math.radians(phase_deg), 0.0, 0.0))
-
-
-@pytest.mark.parametrize('factor', [1.005, 1.02, 0.9])
-def test_asynchronous_voltages_run(params, factor):
-    """Sec. 7.2: non-synchronised actuators are a valid input (beat-wave forces)."""
-    V = params.motor.V_nominal
-    _run_isolated(f'voltages (-{V}, 0, {factor * V:.4g}) V', 0.3,
-                  voltage=(-V, 0.0, factor * V), dt=1e-3)
-
-
-@pytest.mark.parametrize('phase', [0.05, 0.3])
-def test_voltage_with_phase_offset_runs(params, phase):
-    V = params.motor.V_nominal
-    _run_isolated(f'voltages (-{V}, 0, {V}) V, D phase {phase} rad', 0.2,
-                  voltage=(-V, 0.0, V), phase=(phase, 0.0, 0.0), dt=1e-3)
-
-
-@pytest.mark.parametrize('factor', [1.02, 0.95, 0.9])
-def test_asynchronous_speeds_run(factor):
-    w = 10218.0 * RPM
-    _run_isolated(f'speeds D = -10218 rpm, F = {factor * 10218:.0f} rpm', 0.1,
-                  omega=(-w, 0.0, factor * w), dt=1e-3)
+    omega = ISOLATED_RUNS[label].get('omega')
+    if omega is not None:
+        assert max(abs(w) for w in omega) < an.omega_tip(load_params().platform)
 
 
 # --- determinism ------------------------------------------------------------------------------
