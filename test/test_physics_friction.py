@@ -338,7 +338,10 @@ def test_dynamic_start_is_the_coulomb_start(P, legs, L, sample):
     Mh, Iz = P[I_MH], P[I_IROT]
     rng = np.random.default_rng(11)
     kinds = set()
-    for W, c, phi, _kind, _u, _f, _ref in sample[:120]:
+    # 80 cases and three starts of the search each (the solution, the free-body
+    # acceleration, one random): every kind of start occurs, and the whole check stays
+    # a few seconds of CPU (each Powell search at these tolerances costs thousands of F)
+    for W, c, phi, _kind, _u, _f, _ref in sample[:80]:
         fr, u, gw = np.zeros(6), np.zeros(3), np.zeros(GAUGE_WORK)
         kind = int(K._dynamic_start(P, np.asarray(c, float), np.asarray(W, float), fr, u, gw))
         kinds.add(kind if kind < 0 else 0)
@@ -367,7 +370,7 @@ def test_dynamic_start_is_the_coulomb_start(P, legs, L, sample):
             assert np.linalg.norm(res[:2]) + abs(res[2]) / L <= 1e-8 * scale, res
         F0 = _gauss_F(P, legs, W, c, a)
         a_ref = np.array([W[0] / Mh, W[1] / Mh, W[2] / Iz])
-        for x0 in [a, a_ref] + [rng.normal(size=3) * np.abs(a_ref) for _ in range(2)]:
+        for x0 in (a, a_ref, rng.normal(size=3) * np.abs(a_ref)):
             r = minimize(lambda x: _gauss_F(P, legs, W, c, x), x0, method='Powell',
                          options={'xtol': 1e-12, 'ftol': 1e-15, 'maxfev': 20000})
             assert r.fun >= F0 - 1e-9 * max(abs(F0), 1e-12), (W, c, kind, r.fun, F0)
