@@ -53,8 +53,8 @@ import functools
 import math
 
 import numpy as np
-from scipy.optimize import minimize_scalar
 
+from ._optimize import minimize_scalar
 from ..params import Motor, Params, Platform
 from ..physics.actuation import motor_loads
 from ..physics.contact import normal_forces

@@ -54,8 +54,7 @@ from dataclasses import dataclass
 import functools
 import math
 
-from scipy.optimize import brentq
-
+from ._optimize import brentq
 from .critical_speeds import as_platform, check_speed, rad_s_to_rpm, reduced_problem, \
     upper_limit
 

@@ -65,8 +65,7 @@ import functools
 import math
 import numbers
 
-from scipy.optimize import brentq
-
+from ._optimize import brentq
 from .critical_speeds import as_platform, KINDS, rad_s_to_rpm, reduced_problem, upper_limit
 from .cycle import covered_limit, solve_cycle
 

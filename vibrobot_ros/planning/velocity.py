@@ -46,9 +46,8 @@ forward, y left, angles counterclockwise).
 from dataclasses import dataclass
 import math
 
-from scipy.optimize import brentq
-
 from .primitives import angle_difference, nearest_translation, ROTATIONS, TRANSLATIONS
+from ..analysis._optimize import brentq
 from ..analysis.cycle import solve_cycle
 from ..analysis.inverse import DEFAULT_SPEED_MARGIN, inverse_step, locomotion_range
 from ..board.program import Block
