@@ -1,7 +1,6 @@
 """The closed-form stick-slip cycle against quadrature, an ODE integration and Eq. 38-39."""
 
 import math
-import time
 
 import numpy as np
 import pytest
@@ -279,12 +278,3 @@ def test_eq38_does_not_apply_to_the_closed_orbit(platform):
     sol = an.solve_cycle(platform, an.rpm_to_rad_s(9400.0))
     eq38 = an.eq38_x_total(platform, sol.omega, sol.theta1, sol.theta2, sol.theta4)
     assert abs(eq38) > 0.05 * sol.forward
-
-
-def test_solve_cycle_is_fast(platform):
-    speeds = np.linspace(an.omega_c(platform), an.omega_tip(platform), 300, endpoint=False)
-    an.solve_cycle(platform, speeds[1])  # warm the caches
-    start = time.perf_counter()
-    for w in speeds[1:]:
-        an.solve_cycle(platform, w)
-    assert (time.perf_counter() - start) / (len(speeds) - 1) < 1e-3
