@@ -3,14 +3,15 @@ System test: ``vibrobot record`` keeps every message of the simulator with both 
 
 The simulator runs at its default rates (odom, joint_states, /tf, leg_forces
 and /clock at 50 Hz, board/status at 10 Hz and on events, /diagnostics at 1 Hz
-with the messages it published per topic) and ``vibrobot record --duration 20``
+with the messages it published per topic) and ``vibrobot record --duration 10``
 records every topic while two busy-loop processes hold both cores, as on a
-user's loaded machine.  One 20 s recording; judged against what the simulator
-says it published (its /diagnostics, recorded in the bag itself): at least
-99.9 % of each topic kept between its first and last report in the bag, the
-recorder's count of lost messages equal to what is missing from each
-publisher's sequence numbers, and the bag's duration within 1 % of
-``--duration`` (counted from the first message).
+user's loaded machine (started once the simulator publishes, so that they load
+the recording, not the start-up of the simulator).  One 10 s recording, judged
+against what the simulator says it published (its /diagnostics, recorded in
+the bag itself): at least 99.9 % of each topic kept between its first and last
+report in the bag, the recorder's count of lost messages equal to what is
+missing from each publisher's sequence numbers, and the bag's duration within
+1 % of ``--duration`` (counted from the first message).
 """
 
 import os
@@ -28,7 +29,7 @@ from vibrobot_ros.recording import reader
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 BIN = os.path.dirname(sys.executable)
 CONFIG = os.path.join(ROOT, 'config', 'platform.yaml')
-DURATION_S = 20.0
+DURATION_S = 10.0   # s: 500 messages of each 50 Hz topic, so 99.9 % kept = every one
 TIMEOUT = 150.0      # s: start-up of the processes with both cores busy
 SIM_DIAG = 'simulator: simulation'
 # the simulator's topics as /diagnostics names them, and how to read a stamp [s]
@@ -44,10 +45,18 @@ TOPICS = {
 
 @pytest.fixture
 def busy_cores(exclusive_cpu):
-    """Two busy-loop processes, one per core, ended by their own ids (no other ROS test runs)."""
-    loops = [subprocess.Popen([sys.executable, '-c', 'while True: pass'])
-             for _ in range(2)]
-    yield loops
+    """
+    Start two busy-loop processes, one per core, when called; kill them at the end.
+
+    They are ended by their own ids; no other ROS test runs meanwhile (exclusive_cpu).
+    """
+    loops = []
+
+    def start():
+        loops.extend(subprocess.Popen([sys.executable, '-c', 'while True: pass'])
+                     for _ in range(2))
+        return loops
+    yield start
     for proc in loops:
         proc.kill()
         proc.wait()
@@ -66,6 +75,7 @@ def test_a_recording_on_busy_cores_keeps_what_the_simulator_published(
             (tmp_path / 'simulator.log').read_text()
         client.close()    # the client listens no more: the cores are the loops' and ours
         client = None
+        loops = busy_cores()
         result = subprocess.run(
             [os.path.join(BIN, 'vibrobot'), 'record', '-o', str(bag),
              '--duration', str(DURATION_S)],
@@ -74,7 +84,7 @@ def test_a_recording_on_busy_cores_keeps_what_the_simulator_published(
         if client is not None:
             client.close()
         stop_process(sim)
-    assert all(loop.poll() is None for loop in busy_cores)   # busy all along
+    assert all(loop.poll() is None for loop in loops)   # busy all along
     out = result.stdout + result.stderr
     assert result.returncode == 0, out
     assert 'Traceback' not in out, out
