@@ -47,11 +47,23 @@ def _assign_domain_ids(module_names):
         taken.add(DOMAIN_IDS[slot])
 
 
+# Modules that run node processes or minutes of simulation: collected first, so that the
+# test workers (pytest-xdist --dist loadfile hands out whole modules in collection order)
+# fill the end of the run with short modules instead of one long one running alone.
+LONG_MODULES = ('test_system_', 'test_cli_demo', 'test_study', 'test_reproduce',
+                'test_cli_bringup', 'test_physics_simulation')
+
+
+def _runs_long(item):
+    return os.path.basename(str(item.fspath)).startswith(LONG_MODULES)
+
+
 def pytest_collection_modifyitems(session, config, items):
     # Assign from the whole collected set, so the ids are the same in every process of
     # a run (pytest-xdist workers collect the same modules) and never collide.
     _assign_domain_ids(item.module.__name__ for item in items
                        if getattr(item, 'module', None) is not None)
+    items.sort(key=lambda item: not _runs_long(item))     # stable: modules stay whole
 
 
 def domain_id_for(module_name):
