@@ -81,7 +81,7 @@ PY_DEPS=(
     'dask[distributed]'         # vibrobot study: runs as tasks on local processes or a cluster
     foxglove-sdk                # view node: Foxglove WebSocket server, schemas, layouts
     pytest hypothesis flake8 flake8-quotes flake8-import-order pydocstyle
-    pytest-xdist                # tests: the modules run on both cores (scripts/test.sh)
+    'pytest-xdist>=3.7'         # tests: both cores, --no-loadscope-reorder (scripts/test.sh)
     rosbags                     # tests only: an independent rosbag2 reader opens our bags
     urdf-parser-py              # tests only: the URDF parses as ROS parses it (urdfdom_py)
     websockets protobuf         # tests only: a Foxglove protocol client decodes the view

@@ -3,7 +3,10 @@
 # Extra arguments go to pytest, e.g.  ./scripts/test.sh -k interfaces -x
 # The test modules run in VIBROBOT_TEST_WORKERS processes (default 2, one per core of
 # this machine; 0 = in this process), each module whole in one of them (--dist
-# loadfile: a module's node processes and its ROS_DOMAIN_ID stay together).
+# loadfile: a module's node processes and its ROS_DOMAIN_ID stay together), in the order
+# test/conftest.py collects them (modules that run nodes first; --no-loadscope-reorder:
+# pytest-xdist would otherwise start with the modules of most tests and end with the
+# long modules of few tests, e.g. a whole demo in three tests, running alone).
 set -euo pipefail
 
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
@@ -18,7 +21,7 @@ source "$ROOT/scripts/env.sh"
 WORKERS="${VIBROBOT_TEST_WORKERS:-2}"
 PARALLEL=()
 if [ "$WORKERS" != 0 ]; then
-    PARALLEL=(-n "$WORKERS" --dist loadfile)
+    PARALLEL=(-n "$WORKERS" --dist loadfile --no-loadscope-reorder)
 fi
 rc=0
 "$ROOT/.venv/bin/python" -m pytest test "${PARALLEL[@]}" "$@" || rc=$?
