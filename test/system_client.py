@@ -14,12 +14,16 @@ import time
 import numpy as np
 import rclpy
 from rclpy.executors import SingleThreadedExecutor
+from rclpy.qos import QoSProfile, ReliabilityPolicy
 
 from nav_msgs.msg import Odometry  # noqa: I100 -- ROS messages after rclpy
 
 from vibrobot_ros.nodes.common import DEFAULT_QOS
 
 COMMAND_PERIOD = 0.05    # s, wall
+#: Subscribe the sensor streams (joint_states, leg_forces, markers: best effort) with this:
+#: a reliable subscription does not match them; keep last 1000 for a client that spins late.
+SENSOR_LISTEN_QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.BEST_EFFORT)
 
 
 def stamp_s(t):

@@ -19,6 +19,7 @@ import rclpy
 from rclpy.action import ActionClient
 
 from sensor_msgs.msg import JointState  # noqa: I100 -- ROS messages after rclpy
+from system_client import SENSOR_LISTEN_QOS
 from vibrobot_interfaces.action import FollowPath
 
 VIBROBOT = os.path.join(os.path.dirname(sys.executable), 'vibrobot')
@@ -30,7 +31,7 @@ def _wait_graph(nodes, topic, timeout=60.0):
     rclpy.init(context=context)
     node = rclpy.create_node('bringup_test_client', context=context)
     got = []
-    node.create_subscription(JointState, topic, got.append, 10)
+    node.create_subscription(JointState, topic, got.append, SENSOR_LISTEN_QOS)
     action = ActionClient(node, FollowPath, '/follow_path')
     executor = rclpy.executors.SingleThreadedExecutor(context=context)
     executor.add_node(node)

@@ -27,6 +27,7 @@ from rclpy.parameter import Parameter
 from rclpy.serialization import serialize_message
 
 from sensor_msgs.msg import JointState  # noqa: I100 -- ROS messages after rclpy
+from system_client import SENSOR_LISTEN_QOS
 from vibrobot_interfaces.msg import BoardStatus, MotorCommand
 
 from vibrobot_ros.board import Block, Program
@@ -37,7 +38,6 @@ from vibrobot_ros.board.status import (
 from vibrobot_ros.hardware.bridge import FAULT_LINK
 from vibrobot_ros.hardware.emulator import BoardCore, BoardEmulator
 from vibrobot_ros.nodes.board_messages import program_to_msg
-from vibrobot_ros.nodes.common import DEFAULT_QOS
 from vibrobot_ros.nodes.hardware_bridge import HardwareBridgeNode, STATUS_QOS
 from vibrobot_ros.params import load_params
 
@@ -82,7 +82,7 @@ class Rig:
         self.listener.create_subscription(BoardStatus, 'board/status', self.statuses.append,
                                           STATUS_QOS)
         self.listener.create_subscription(JointState, 'joint_states', self.joints.append,
-                                          DEFAULT_QOS)
+                                          SENSOR_LISTEN_QOS)
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.listener)
 

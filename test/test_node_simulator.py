@@ -57,6 +57,9 @@ VG = gravity_compensation_voltage(PARAMS)   # (R / k_T) m g r: cancels Eq. 11's 
 TIMEOUT = 30.0               # s, wall: discovery and waits on a busy 2-core machine
 # The helper keeps every message even when it spins late (a loaded machine).
 RECORD_QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+# joint_states, leg_forces and the markers are sensor data (best effort): a reliable
+# subscriber would not hear them.
+SENSOR_RECORD_QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.BEST_EFFORT)
 
 EVENT_NAMES = {
     BoardStatus.EVENT_PERIODIC: 'PERIODIC', BoardStatus.EVENT_ACCEPTED: 'ACCEPTED',
@@ -107,7 +110,7 @@ class Harness:
         self.odom_sub = self.helper.create_subscription(
             Odometry, 'odom', self.odom.append, RECORD_QOS)
         self.joint_sub = self.helper.create_subscription(
-            JointState, 'joint_states', self.joints.append, RECORD_QOS)
+            JointState, 'joint_states', self.joints.append, SENSOR_RECORD_QOS)
         self.command_pub = self.helper.create_publisher(
             MotorCommand, 'board/motor_command', DEFAULT_QOS)
         self.program_pub = self.helper.create_publisher(
@@ -355,7 +358,7 @@ def test_odom_tf_leg_forces_frames_and_rep103_units(make):
     h = make()
     tf, legs = [], []
     h.helper.create_subscription(TFMessage, '/tf', tf.append, RECORD_QOS)
-    h.helper.create_subscription(LegForces, 'leg_forces', legs.append, RECORD_QOS)
+    h.helper.create_subscription(LegForces, 'leg_forces', legs.append, SENSOR_RECORD_QOS)
     assert h.spin_until(lambda: tf and legs)
     weight = PARAMS.platform.weight
     assert sum(legs[-1].normal) == pytest.approx(weight, rel=1e-9)   # at rest: (M + 3m) g
@@ -412,8 +415,8 @@ def test_leg_force_markers_show_the_leg_forces(make):
     h = make(leg_forces_rate_hz=50.0, markers_rate_hz=10.0, marker_scale_m_per_n=scale)
     markers, legs = [], []
     h.helper.create_subscription(MarkerArray, 'leg_forces/markers', markers.append,
-                                 RECORD_QOS)
-    h.helper.create_subscription(LegForces, 'leg_forces', legs.append, RECORD_QOS)
+                                 SENSOR_RECORD_QOS)
+    h.helper.create_subscription(LegForces, 'leg_forces', legs.append, SENSOR_RECORD_QOS)
     n = len(h.statuses)
     # 400 revolutions, about 2.4 s of simulation time, so some 20 samples of markers fall in
     # the motion; the phase of the cycle at each sample depends on when the program arrives
@@ -638,7 +641,7 @@ def test_refused_input_is_reported_and_the_node_runs_on(make):
     assert all(s.state == BoardStatus.STATE_IDLE for s in h.statuses), \
         'a refusal changed the board'
     assert h.joints[-1].velocity.tolist() == [0.0, 0.0, 0.0]
-    assert h.node._rejected == len(cases)
+    assert h.node.rejected_commands == len(cases)
     diagnostics = []                             # 1 Hz of wall time: the count of refusals
     h.helper.create_subscription(DiagnosticArray, '/diagnostics', diagnostics.append,
                                  RECORD_QOS)

@@ -33,7 +33,7 @@ from rcl_interfaces.srv import GetParameters
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rclpy.serialization import serialize_message
 from sensor_msgs.msg import JointState
-from system_client import stamp_s, stop_process, SystemClient
+from system_client import SENSOR_LISTEN_QOS, stamp_s, stop_process, SystemClient
 from vibrobot_interfaces.msg import BoardStatus, MotorBlock, MotorCommand, StepCommand, \
     StepProgram
 
@@ -84,7 +84,8 @@ class Client(SystemClient):
             self._raw(BoardStatus, f'{ns}/board/status', self.statuses[ns].append, STATUS_QOS)
             node.create_subscription(JointState, f'{ns}/joint_states',
                                      lambda m, ns=ns: self.joints[ns].append(
-                                         (stamp_s(m.header.stamp), *m.velocity)), DEFAULT_QOS)
+                                         (stamp_s(m.header.stamp), *m.velocity)),
+                                     SENSOR_LISTEN_QOS)
         node.create_subscription(DiagnosticArray, '/diagnostics', self._diag, RECORD_QOS)
         self._raw(MotorCommand, '/board/motor_command', self._forwarded, RECORD_QOS)
 

@@ -48,7 +48,7 @@ from diagnostic_msgs.msg import DiagnosticArray  # noqa: I100 -- ROS messages af
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Odometry
 from sensor_msgs.msg import JointState
-from system_client import stamp_s, stop_process, SystemClient
+from system_client import SENSOR_LISTEN_QOS, stamp_s, stop_process, SystemClient
 from tf2_msgs.msg import TFMessage
 from vibrobot_interfaces.msg import BoardStatus, MotorCommand
 from vibrobot_interfaces.srv import LoadProgram
@@ -101,7 +101,7 @@ class Client(SystemClient):
         self.statuses, self.joints, self.diag, self.tf, self.odom_msgs = [], [], [], [], []
         node.create_subscription(BoardStatus, 'board/status', self.statuses.append,
                                  STATUS_QOS)
-        node.create_subscription(JointState, 'joint_states', self._joints, DEFAULT_QOS)
+        node.create_subscription(JointState, 'joint_states', self._joints, SENSOR_LISTEN_QOS)
         node.create_subscription(DiagnosticArray, '/diagnostics', self._diag, DEFAULT_QOS)
         node.create_subscription(TFMessage, '/tf', self.tf.append, DEFAULT_QOS)
         node.create_subscription(Odometry, 'odom', self.odom_msgs.append, DEFAULT_QOS)

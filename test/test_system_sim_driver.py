@@ -27,7 +27,7 @@ import pytest
 from diagnostic_msgs.msg import DiagnosticArray  # noqa: I100 -- ROS messages after rclpy
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
-from system_client import stamp_s, stop_process, SystemClient
+from system_client import SENSOR_LISTEN_QOS, stamp_s, stop_process, SystemClient
 from vibrobot_interfaces.msg import BoardStatus, MotorBlock, MotorCommand, StepProgram
 from vibrobot_interfaces.srv import LoadProgram
 
@@ -55,7 +55,7 @@ class Client(SystemClient):
         self.load = self.node.create_client(LoadProgram, 'load_program')
         self.joints, self.status, self.clock, self.diagnostics = [], [], [], []
         self.node.create_subscription(JointState, 'joint_states', self.joints.append,
-                                      DEFAULT_QOS)
+                                      SENSOR_LISTEN_QOS)
         self.node.create_subscription(BoardStatus, 'board/status', self.status.append, 100)
         self.node.create_subscription(Clock, '/clock', lambda m: self.clock.append(
             stamp_s(m.clock)), DEFAULT_QOS)

@@ -181,7 +181,7 @@ def test_platforms_driven_into_each_other_stop_at_contact_and_do_not_pass_throug
     min_gap = math.inf
     while world.t < 3.0 and not events:
         t_before = world.t
-        _, events = world.step()
+        snaps, events = world.step()
         min_gap = min(min_gap, separation(world.polygon('r1'), world.polygon('r2')))
     assert events, f'no collision reported (gap {gap_start * 1e6:.2f} um at the start)'
     (event,) = events
@@ -190,10 +190,13 @@ def test_platforms_driven_into_each_other_stop_at_contact_and_do_not_pass_throug
     x1, x2 = world.cores['r1'].bs.sim.pose[0], world.cores['r2'].bs.sim.pose[0]
     assert x1 < event.point[0] < x2 and abs(event.point[1]) < 1e-3
     assert 'collision of r1 and r2' in event.message
-    # both boards stopped: they coast to rest; nothing passes through
+    # both boards tripped (fault collision, 0 V): they coast to rest; nothing passes through
+    for snap in snaps.values():
+        (fault,) = [r for r in snap.reports if r.event_name == 'fault']
+        assert fault.fault_name == 'collision' and fault.message == event.message
     run(world, 0.5)
     for core in world.cores.values():
-        assert core.board.state in ('coast', 'idle')
+        assert core.board.state == 'fault'
         assert not np.any(core.bs.sim.motor_speeds)
     final = separation(world.polygon('r1'), world.polygon('r2'))
     per_tick = 2 * 1e-3 * 0.4e-3      # both at < 0.4 mm/s for one 1 ms board tick [m]
@@ -219,4 +222,12 @@ def test_a_platform_over_the_workspace_edge_falls_and_stops():
     pose = core.bs.sim.pose.copy()
     run(world, 0.2)
     assert np.array_equal(core.bs.sim.pose, pose), 'a fallen platform is not integrated'
-    assert world.cores['r1'].board.state in ('coast', 'idle')
+    assert core.board.state == 'fault' and core.board.fault == 'fell'
+    # put back on the table, it runs again, on the world's clock
+    with pytest.raises(ValueError, match='off the workspace'):
+        world.reset('r1', pose)
+    world.reset('r1', (-50e-6, 0.0, 0.0))
+    assert not core.failed and core.t == world.t
+    core.board.load_program(translate_x(40, program_id=2))   # about 30 um: on the table
+    run(world, 1.0)
+    assert core.bs.sim.pose[0] > -40e-6 and core.board.state != 'fault'

@@ -99,9 +99,14 @@ class SimulatorCore:
         """The simulated :class:`~vibrobot_ros.board.firmware.MotorBoard` (host side)."""
         return self.bs.board
 
-    def reset(self, pose):
-        """Platform at rest at ``pose``, board powered up; time goes on."""
-        self._t_offset += self.bs.t
+    def reset(self, pose, t=None):
+        """
+        Platform at rest at ``pose``, board powered up; time goes on.
+
+        ``t``: the simulation time now (a world's clock, which went on while this
+        platform was lost); default: the time reached.
+        """
+        self._t_offset = self._t_offset + self.bs.t if t is None else float(t)
         self.bs.reset(pose=pose)
         self._ref = 0
         self.bs.sim.set_reference_motor(0)
@@ -130,9 +135,16 @@ class SimulatorCore:
             except SimulationError as exc:
                 self.failed = str(exc)
 
-    def halt(self, reason):
-        """Stop the board and integrate no more: the platform is lost (e.g. off the table)."""
-        self.bs.board.stop(reason)
+    def halt(self, reason, fault=None):
+        """
+        Stop the board and integrate no more: the platform is lost (e.g. off the table).
+
+        ``fault``: a board fault code to report (:meth:`MotorBoard.trip`); None: a stop.
+        """
+        if fault is None:
+            self.bs.board.stop(reason)
+        else:
+            self.bs.board.trip(fault, reason)
         self.failed = reason
 
     def collect(self):

@@ -22,6 +22,8 @@ uint8 FAULT_WATCHDOG=2    # no host message during an open-ended motion
 uint8 FAULT_OVERSPEED=3   # a motor above its pattern's speed limit (tipping guard)
 uint8 FAULT_STALL=4       # a driven motor does not turn
 uint8 FAULT_LINK=5        # hardware bridge: the board does not answer
+uint8 FAULT_COLLISION=6   # simulator world: the base touched another platform's
+uint8 FAULT_FELL=7        # simulator world: a leg left the workspace (off the table)
 uint8 fault
 
 # Values of `event`: why this report was made.

@@ -417,6 +417,21 @@ class MotorBoard:
             self._report(EV_STOPPED, reason)
         return ''
 
+    def trip(self, fault, message):
+        """
+        A sensor outside the motor loop trips: fault ``fault`` (a code of :mod:`.status`).
+
+        For the simulated world's contact and table-edge checks (``FAULT_COLLISION``,
+        ``FAULT_FELL``), as a bumper or a cliff sensor would: every motor 0 V (they
+        coast), the queue cleared, state FAULT, a FAULT report with ``message``; the next
+        command clears it.  A block that had reached its stop is counted done first.
+        Returns ''.
+        """
+        self._host_k = self._k
+        self._abort(message)
+        self._fail(int(fault), message)
+        return ''
+
     def reject(self, reason):
         """
         Report a host message refused before it reached the board; return the reason.

@@ -11,7 +11,8 @@ __all__ = [
     'BoardStatus', 'EVENTS', 'FAULTS', 'STATES',
     'EV_ACCEPTED', 'EV_BLOCK_DONE', 'EV_BLOCK_STARTED', 'EV_FAULT', 'EV_PERIODIC',
     'EV_PROGRAM_DONE', 'EV_REJECTED', 'EV_STATE', 'EV_STOPPED',
-    'FAULT_LINK', 'FAULT_NONE', 'FAULT_OVERSPEED', 'FAULT_PHASE_LOCK', 'FAULT_STALL',
+    'FAULT_COLLISION', 'FAULT_FELL', 'FAULT_LINK', 'FAULT_NONE', 'FAULT_OVERSPEED',
+    'FAULT_PHASE_LOCK', 'FAULT_STALL',
     'FAULT_WATCHDOG',
     'ST_COAST', 'ST_FAULT', 'ST_IDLE', 'ST_RUN', 'ST_SYNC', 'ST_VOLTAGE',
 ]
@@ -20,9 +21,11 @@ __all__ = [
 ST_IDLE, ST_VOLTAGE, ST_SYNC, ST_RUN, ST_COAST, ST_FAULT = 0, 1, 2, 3, 4, 5
 STATES = ('idle', 'voltage', 'sync', 'run', 'coast', 'fault')
 
-# faults (FAULT_LINK: the host's, when the board does not answer; a board never sends it)
-FAULT_NONE, FAULT_PHASE_LOCK, FAULT_WATCHDOG, FAULT_OVERSPEED, FAULT_STALL, FAULT_LINK = range(6)
-FAULTS = ('none', 'phase_lock', 'watchdog', 'overspeed', 'stall', 'link')
+# faults (FAULT_LINK: the host's, when the board does not answer; a board never sends it;
+# FAULT_COLLISION, FAULT_FELL: the simulated world's, its contact and table-edge checks)
+(FAULT_NONE, FAULT_PHASE_LOCK, FAULT_WATCHDOG, FAULT_OVERSPEED, FAULT_STALL, FAULT_LINK,
+ FAULT_COLLISION, FAULT_FELL) = range(8)
+FAULTS = ('none', 'phase_lock', 'watchdog', 'overspeed', 'stall', 'link', 'collision', 'fell')
 
 # why a report was made
 (EV_PERIODIC, EV_ACCEPTED, EV_REJECTED, EV_BLOCK_STARTED, EV_BLOCK_DONE, EV_PROGRAM_DONE,

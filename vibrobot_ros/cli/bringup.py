@@ -11,6 +11,13 @@ the same.  With the simulator, which publishes ``/clock``, the driver and
 the planner run with ``use_sim_time``.  If a node exits on its own, the
 others are stopped, the node and the last line of its log are named, and
 the exit status is 1.
+
+``--world FILE`` (a world file, e.g. ``config/three_robots.yaml``): one
+simulator simulates every platform listed there on one clock, and each
+platform gets its own driver and planner in its namespace (``/r1/driver``,
+``/r1/planner``: ``/r1/follow_path``, ``/r1/odom``, ...), with that platform's
+parameters (the world file's overrides on top of ``--config``/``--set``) and
+``use_sim_time``.
 """
 
 import math
@@ -22,7 +29,7 @@ import time
 from .processes import check_domain_id, node_environment, ProcessGroup
 from .view import add_view_arguments, start_view
 
-__all__ = ['add_parser', 'run']
+__all__ = ['add_parser', 'run', 'start_platform', 'start_world']
 
 BACKENDS = {'sim': 'simulator', 'hardware': 'hardware_bridge'}
 
@@ -43,6 +50,10 @@ def add_parser(subparsers, common):
                    help="ROS_DOMAIN_ID for all processes (default: the environment's)")
     p.add_argument('--real-time-factor', type=float, default=1.0, metavar='F',
                    help='simulator pacing: 1 = wall clock (default), 0 = as fast as possible')
+    p.add_argument('--world', metavar='FILE', default=None,
+                   help='world file (e.g. config/three_robots.yaml): one simulator for every '
+                        'platform in it, a driver and a planner per platform in its namespace '
+                        '(--backend sim only)')
     add_view_arguments(p)
     p.set_defaults(run=run)
     return p
@@ -55,6 +66,12 @@ def run(args, params):
     check_domain_id(args.domain_id)
     if not (math.isfinite(args.real_time_factor) and args.real_time_factor >= 0.0):
         raise ValueError(f'--real-time-factor {args.real_time_factor!r}: must be >= 0')
+    world = None
+    if args.world:
+        if args.backend != 'sim':
+            raise ValueError('--world needs --backend sim (one simulator for every platform)')
+        from ..world import load_world
+        world = load_world(args.world, base_config=params)   # checked before anything runs
     log_dir = os.path.abspath(args.log_dir or time.strftime('bringup_%Y%m%d-%H%M%S'))
     os.makedirs(log_dir, exist_ok=True)
     params_file = os.path.join(log_dir, 'params.yaml')
@@ -66,19 +83,15 @@ def run(args, params):
     group = ProcessGroup(log_dir, node_environment(args.domain_id))
     status = 0
     try:
-        backend = BACKENDS[args.backend]
-        extra = (['-p', f'port:={args.port}'] if args.backend == 'hardware' else
-                 ['-p', f'real_time_factor:={float(args.real_time_factor)}'])
-        # with the simulator every other node runs on its /clock, so that stamps
-        # (/diagnostics above all) and timers agree; the robot has no /clock
-        sim_time = ['-p', 'use_sim_time:=true'] if args.backend == 'sim' else []
-        for name, more in ((backend, extra), ('driver', sim_time), ('planner', sim_time),
-                           ('velocity', sim_time)):
-            group.start_node(name, ['--params-file', params_file, *more])
+        if world is not None:
+            what = start_world(group, world, os.path.abspath(args.world), params_file,
+                               args.board_config, args.real_time_factor)
+        else:
+            what = start_platform(group, args.backend, params_file, args.port,
+                                  args.real_time_factor)
         start_view(group, args)
-        print(f'vibrobot bringup: {backend}, driver, planner, velocity running (logs in '
-              f'{log_dir}); '
-              'Ctrl-C stops them', flush=True)
+        print(f'vibrobot bringup: {what} running (logs in {log_dir}); Ctrl-C stops them',
+              flush=True)
         while not stop:
             dead = group.exited()
             if dead:
@@ -95,3 +108,43 @@ def run(args, params):
     print('vibrobot bringup: stopped (' + ', '.join(f'{n} {c}' for n, c in codes) + ')',
           flush=True)
     return status
+
+
+def start_platform(group, backend, params_file, port=None, real_time_factor=1.0):
+    """Start the backend, driver, planner and velocity of one platform; say what runs."""
+    node = BACKENDS[backend]
+    extra = (['-p', f'port:={port}'] if backend == 'hardware' else
+             ['-p', f'real_time_factor:={float(real_time_factor)}'])
+    # with the simulator every other node runs on its /clock, so that stamps
+    # (/diagnostics above all) and timers agree; the robot has no /clock
+    sim_time = ['-p', 'use_sim_time:=true'] if backend == 'sim' else []
+    for name, more in ((node, extra), ('driver', sim_time), ('planner', sim_time),
+                       ('velocity', sim_time)):
+        group.start_node(name, ['--params-file', params_file, *more])
+    return f'{node}, driver, planner, velocity'
+
+
+def start_world(group, world, world_file, params_file, board_config, real_time_factor=1.0,
+                simulator_args=(), planner_args=()):
+    """
+    Start one simulator for the world and a driver and a planner per platform.
+
+    ``world``: the loaded :class:`~vibrobot_ros.world.WorldConfig`; every platform's
+    nodes get a parameter file of their own (``params_<name>.yaml`` next to
+    ``params_file``: the world's overrides applied) and run in its namespace on the
+    simulator's /clock.  Returns what runs, in words.
+    """
+    from .demo import write_params
+    group.start_node('simulator', ['--params-file', params_file,
+                                   '-p', f'real_time_factor:={float(real_time_factor)}',
+                                   '-p', f'world:={world_file}', *simulator_args])
+    folder = os.path.dirname(params_file)
+    for spec in world.platforms:
+        own = os.path.join(folder, f'params_{spec.name}.yaml')
+        write_params(own, spec.params, board_config)
+        for node, more in (('driver', ()), ('planner', planner_args)):
+            group.start_node(node, ['--params-file', own, '-r', f'__ns:=/{spec.name}',
+                                    '-p', 'use_sim_time:=true', *more],
+                             label=f'{spec.name}_{node}')
+    return (f'simulator ({len(world.platforms)} platforms), a driver and a planner for each '
+            f'of {", ".join(world.names())}')

@@ -131,10 +131,15 @@ class ProcessGroup:
         self._procs.append((name, proc, log))
         return proc
 
-    def start_node(self, name, ros_args=()):
-        """Start the node ``name`` (a key of :data:`NODE_MODULES`) with ROS arguments."""
+    def start_node(self, name, ros_args=(), label=None):
+        """
+        Start the node ``name`` (a key of :data:`NODE_MODULES`) with ROS arguments.
+
+        ``label``: the process's name in this group and its log's (default ``name``;
+        e.g. ``r1_planner`` for one of several planners).
+        """
         args = ['--ros-args', *ros_args] if ros_args else []
-        return self.start(name, NODE_MODULES[name], args)
+        return self.start(label or name, NODE_MODULES[name], args)
 
     def log_path(self, name):
         """Path of the log file of process ``name``."""

@@ -34,7 +34,8 @@ from rclpy.signals import SignalHandlerOptions
 from ..params import load_params, PARAMETER_SCHEMA, params_from_mapping
 
 __all__ = [
-    'DEFAULT_QOS', 'MOTOR_NAMES', 'STATUS_QOS', 'RANGE_HIGH_FINITE', 'check_platform_update',
+    'DEFAULT_QOS', 'MOTOR_NAMES', 'SENSOR_QOS', 'STATUS_QOS', 'RANGE_HIGH_FINITE',
+    'check_platform_update',
     'board_config_from_node', 'check_board_update', 'check_motor_command',
     'decode_message', 'decode_motor_command', 'declare_board_parameters', 'InputGuard',
     'declare_platform_parameters',
@@ -54,6 +55,12 @@ RANGE_HIGH_FINITE = 1e9
 DEFAULT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
                          reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.VOLATILE)
+#: QoS of the high-rate sensor streams (joint_states, leg_forces, leg_forces/markers): best
+#: effort, keep last 5, volatile, as rclcpp's SensorDataQoS.  A late sample is worth less
+#: than the next one; a reliable subscriber does not hear it (subscribe best effort).
+SENSOR_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=5,
+                        reliability=ReliabilityPolicy.BEST_EFFORT,
+                        durability=DurabilityPolicy.VOLATILE)
 #: QoS of board/status: every event must reach the host (keep last 100).
 STATUS_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
                         reliability=ReliabilityPolicy.RELIABLE,

@@ -66,7 +66,7 @@ from .board_messages import decode_program, program_from_msg, status_to_msg
 from .common import (
     check_board_update, check_motor_command, check_platform_update, declare_board_parameters,
     declare_platform_parameters, DEFAULT_QOS, double_descriptor, InputGuard, MOTOR_NAMES,
-    run_until_signal, seconds_of, STATUS_QOS, yaw_of,
+    run_until_signal, seconds_of, SENSOR_QOS, STATUS_QOS, yaw_of,
 )
 from .viz_messages import DESCRIPTION_QOS
 from ..description import robot_description
@@ -102,7 +102,7 @@ class HardwareBridgeNode(Node):
         self._prev_pose = None
 
         self._status_pub = self.create_publisher(BoardStatus, 'board/status', STATUS_QOS)
-        self._joint_pub = self.create_publisher(JointState, 'joint_states', DEFAULT_QOS)
+        self._joint_pub = self.create_publisher(JointState, 'joint_states', SENSOR_QOS)
         self._odom_pub = self.create_publisher(Odometry, 'odom', DEFAULT_QOS)
         self._tf_pub = self.create_publisher(TFMessage, '/tf', DEFAULT_QOS)
         self._diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', DEFAULT_QOS)

@@ -4,11 +4,27 @@ Simulator node: the platform physics and its motor board, in one loop on simulat
 ``ros2 run vibrobot_ros simulator`` (console script ``vibrobot-simulator``)::
 
     vibrobot-simulator --ros-args --params-file config/platform.yaml -p real_time_factor:=0
+    vibrobot-simulator --ros-args --params-file config/platform.yaml \
+        -p world:=config/three_robots.yaml
 
 The board (:mod:`vibrobot_ros.board`: speed loop, phase lock, revolution
 count, angle stops, watchdog, block queue) runs inside the integration, tick
 by tick (``board.rate_hz``), so a program gives the same trajectory however
 loaded the host is (:class:`~vibrobot_ros.simulator_core.SimulatorCore`).
+
+With ``world`` (a world file, :mod:`vibrobot_ros.world.config`) the node
+simulates every platform listed there on one clock
+(:class:`~vibrobot_ros.world.World`), each with its own board, its topics
+and its reset service under its name (``r1/odom``, ``r1/board/program``,
+``r1/simulator/reset``, ...) and its frames prefixed ``r1/``; the platform
+parameters of the node are the base that each platform's ``parameters``
+override; ``initial_pose`` and ``frame_prefix`` do not apply.  A collision
+of two bases, or a leg off the workspace, trips the boards concerned with
+fault ``collision`` / ``fell`` (a FAULT report on their ``board/status``
+naming the time, the point and the other platform; a fallen platform is
+no longer integrated until its reset) and is reported on ``/diagnostics``
+and in the log.  ``/tf_static`` carries ``world`` -> ``r1/odom`` (identity:
+every platform's odom is the world frame), so a viewer shows them together.
 
 Topics (relative names; reliable, keep last 10, volatile unless said):
 
@@ -18,23 +34,28 @@ Topics (relative names; reliable, keep last 10, volatile unless said):
   fields that fail the checks are refused with a throttled warning naming
   the field, and reported on ``board/status``; the node runs on.
 - publishes ``odom`` (nav_msgs/Odometry, ``odom`` -> ``base_link``, twist in
-  base_link: the mean over ``odom_twist_window_s``, :mod:`vibrobot_ros.odometry`)
+  base_link: the mean over ``odom_twist_window_s``, :mod:`vibrobot_ros.odometry`;
+  reliable: the planner takes its segment ends from it)
   and ``joint_states`` (``motor_d/e/f``: angle [rad], speed [rad/s], torque
-  [N m]) at ``publish_rate_hz``; ``/tf`` at ``tf_rate_hz``;
-  ``leg_forces`` (vibrobot_interfaces/LegForces, with the operating mode) at
-  ``leg_forces_rate_hz``; ``board/status`` (vibrobot_interfaces/BoardStatus,
+  [N m]; sensor data: best effort, keep last 5) at ``publish_rate_hz``; ``/tf``
+  at ``tf_rate_hz`` (reliable, as tf2 listens);
+  ``leg_forces`` (vibrobot_interfaces/LegForces, with the operating mode; best
+  effort) at ``leg_forces_rate_hz``; ``board/status`` (vibrobot_interfaces/BoardStatus,
   keep last 100) on every board event and periodically; ``/clock`` every
   publish tick with ``publish_clock`` (on by default); ``/diagnostics`` at
   1 Hz wall time (real-time factor, board state, refused commands, messages
-  published per topic: ``published odom``, ...);
+  published per topic: ``published odom``, ...; in a world one status per
+  platform besides the simulation's);
   ``robot_description`` (std_msgs/String, the URDF of :mod:`vibrobot_ros.description`;
   transient local, republished when the platform parameters change) and
-  ``leg_forces/markers`` (visualization_msgs/MarkerArray, force arrows) at
-  ``markers_rate_hz``, for RViz and Foxglove.  Frame ids carry ``frame_prefix``.
+  ``leg_forces/markers`` (visualization_msgs/MarkerArray, force arrows; best
+  effort) at ``markers_rate_hz``, for RViz and Foxglove.  Frame ids carry
+  ``frame_prefix``.
   The log has a line when the simulation starts, pauses, falls behind or fails;
   the periodic figures are at DEBUG.
-- services ``~/reset`` (vibrobot_interfaces/Reset) and ``~/pause``
-  (std_srvs/SetBool).
+- services ``~/reset`` (vibrobot_interfaces/Reset; in a world ``<name>/simulator/reset``
+  per platform, refused for a pose off the table or on another platform) and
+  ``~/pause`` (std_srvs/SetBool; the one clock of every platform).
 
 Pacing: ``real_time_factor`` > 0 paces the publish ticks against the wall
 clock; every tick is integrated and published, and a host that cannot keep
@@ -42,129 +63,151 @@ up makes the simulation fall behind the wall clock (``/diagnostics`` says by
 how much), never skip.  0 runs as fast as the CPU allows (tests and CI).
 """
 
-from collections import deque
 import math
 import threading
 import time
 import traceback
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from geometry_msgs.msg import TransformStamped, Vector3
-from nav_msgs.msg import Odometry
+from geometry_msgs.msg import TransformStamped
 import numpy as np
 from rcl_interfaces.msg import IntegerRange, ParameterDescriptor, ParameterType
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
-from sensor_msgs.msg import JointState
-from std_msgs.msg import String
 from std_srvs.srv import SetBool
 from tf2_msgs.msg import TFMessage
-from vibrobot_interfaces.msg import BoardStatus, LegForces, MotorCommand, StepProgram
 from vibrobot_interfaces.srv import Reset
-from visualization_msgs.msg import MarkerArray
 
-from .board_messages import decode_program, program_from_msg, status_to_msg
 from .common import (
-    check_board_update, check_motor_command, check_platform_update, declare_board_parameters,
-    declare_platform_parameters, DEFAULT_QOS, double_descriptor, MOTOR_NAMES,
-    run_until_signal, stamp_from_seconds, STATUS_QOS,
+    check_board_update, check_platform_update, declare_board_parameters,
+    declare_platform_parameters, DEFAULT_QOS, double_descriptor, run_until_signal,
+    stamp_from_seconds,
 )
-from .viz_messages import DESCRIPTION_QOS, leg_force_markers
-from ..analysis.critical_speeds import omega_sl
+from .simulator_platform import PlatformTopics, STATE_CODES
+from .viz_messages import DESCRIPTION_QOS
 from ..board.limits import MOTORS
-from ..board.status import BoardStatus as BoardReport
-from ..description import robot_description
-from ..odometry import MeanTwist
 from ..physics import simulation
-from ..physics.model import leg_positions
 from ..simulator_core import RealTimePacer, SimulatorCore
+from ..world import load_world, World
 
-__all__ = ['MOTOR_MODELS', 'SimulatorNode', 'main']
+__all__ = ['MOTOR_MODELS', 'STATE_CODES', 'SimulatorNode', 'WORLD_FRAME', 'main']
 
 #: Values of ``motor_model``: what the simulated board drives.
 MOTOR_MODELS = ('dc', 'ideal')
-#: LegForces.state for each motion state of the core.
-STATE_CODES = {
-    'stuck': LegForces.STATE_STUCK, 'sliding': LegForces.STATE_SLIDING,
-    'pivot_A': LegForces.STATE_PIVOT_A, 'pivot_B': LegForces.STATE_PIVOT_B,
-    'pivot_C': LegForces.STATE_PIVOT_C, 'tipped': LegForces.STATE_TIPPED,
-}
 REPORT_PERIOD_S = 1.0     # /diagnostics and the debug log line, wall time
-#: Topics whose published-message counts /diagnostics reports (``published <topic>``).
-PUBLISHED_TOPICS = ('odom', 'joint_states', '/tf', 'leg_forces', 'board/status', '/clock',
-                    '/diagnostics')
+#: The common frame of a world's platforms (/tf_static: world -> <name>/odom, identity).
+WORLD_FRAME = 'world'
+#: The node's own topics whose published-message counts /diagnostics reports.
+NODE_TOPICS = ('/tf', '/clock', '/diagnostics')
+EVENTS_KEPT = 20          # the newest world events on /diagnostics
 _RATE_NAMES = ('publish_rate_hz', 'tf_rate_hz', 'leg_forces_rate_hz')
 
 
 class SimulatorNode(Node):
-    """ROS 2 adapter of :class:`~vibrobot_ros.simulator_core.SimulatorCore`."""
+    """ROS 2 adapter of :class:`~vibrobot_ros.simulator_core.SimulatorCore` (or a World)."""
 
     def __init__(self, node_name='simulator', **kwargs):
         super().__init__(node_name, **kwargs)
+        self._stop = threading.Event()     # first: destroy_node needs it if __init__ fails
         self._params = declare_platform_parameters(self)
         self._board_config = declare_board_parameters(self)
         self._declare_node_parameters()
         get = lambda name: self.get_parameter(name).value  # noqa: E731
-        pose = self._initial_pose()
         model = get('motor_model')
         if model not in MOTOR_MODELS:
             raise ValueError(f"parameter 'motor_model' = {model!r} is not one of "
                              f'{", ".join(MOTOR_MODELS)}')
         simulation.warm_up()   # numba kernels loaded before the loop starts
-        self._core = SimulatorCore(self._params, self._board_config, model,
-                                   get('steps_per_cycle'), pose,
-                                   *(get(name) for name in _RATE_NAMES))
-        self._apply_failed_motors(get('failed_motors'))
-        window = get('odom_twist_window_s')
-        self._mean_twist = MeanTwist(window, min(
-            float(omega_sl(self._params.platform, k)) for k in ('translation', 'rotation'))
-        ) if window > 0.0 else None
-        self._twist_reset = False
-        self._rtf = get('real_time_factor')
-        self._prefix = self._frame_prefix()
-        self._markers_period = self._period(get('markers_rate_hz'))
-        self._markers_due = 0.0
         self._lock = threading.Lock()
-        self._inbox = deque()          # host messages for the board, applied between ticks
+        self._rtf = get('real_time_factor')
+        markers_period = self._period(get('markers_rate_hz'))
+        window = get('odom_twist_window_s')
+        rates = [get(name) for name in _RATE_NAMES]
+        self._world_file = get('world')
+        self._overrides = {}
+        if self._world_file:
+            config = load_world(self._world_file, base_config=self._params)
+            self._world = World(config, self._board_config, model, get('steps_per_cycle'),
+                                *rates)
+            self._overrides = {spec.name: dict(spec.overrides) for spec in config.platforms}
+            self._platforms = {
+                spec.name: PlatformTopics(self, self._lock, self._world.cores[spec.name],
+                                          spec.params, spec.name, spec.frame_prefix, window,
+                                          markers_period)
+                for spec in config.platforms}
+            where = ', '.join(f'{spec.name} at {list(spec.pose)}'
+                              for spec in config.platforms)
+            self._warn_unused_in_world()
+        else:
+            self._world = None
+            pose = self._initial_pose()
+            core = SimulatorCore(self._params, self._board_config, model,
+                                 get('steps_per_cycle'), pose, *rates)
+            self._platforms = {'': PlatformTopics(self, self._lock, core, self._params, '',
+                                                  self._frame_prefix(), window,
+                                                  markers_period)}
+            where = f'start pose {pose.tolist()}'
+        self._apply_failed_motors(get('failed_motors'))
         self._paused = False
         self._restart = True
-        self._rejected = 0
-        self._published = dict.fromkeys(PUBLISHED_TOPICS, 0)   # messages sent, per topic
+        self._published = dict.fromkeys(NODE_TOPICS, 0)   # messages sent, per topic
+        self._events = []                  # the newest WorldEvents
         self._logged_state = None
-        self._stop = threading.Event()
 
-        self._odom_pub = self.create_publisher(Odometry, 'odom', DEFAULT_QOS)
-        self._joint_pub = self.create_publisher(JointState, 'joint_states', DEFAULT_QOS)
-        self._legs_pub = self.create_publisher(LegForces, 'leg_forces', DEFAULT_QOS)
-        self._status_pub = self.create_publisher(BoardStatus, 'board/status', STATUS_QOS)
         self._tf_pub = self.create_publisher(TFMessage, '/tf', DEFAULT_QOS)
         self._diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', DEFAULT_QOS)
         self._clock_pub = (self.create_publisher(Clock, '/clock', DEFAULT_QOS)
                            if get('publish_clock') else None)
-        self._description_pub = self.create_publisher(String, 'robot_description',
-                                                      DESCRIPTION_QOS)
-        self._markers_pub = self.create_publisher(MarkerArray, 'leg_forces/markers',
-                                                  DEFAULT_QOS)
-        # raw: bytes that do not decode are refused here instead of stopping the node
-        self._command_sub = self.create_subscription(
-            MotorCommand, 'board/motor_command', self.motor_command_callback, DEFAULT_QOS,
-            raw=True)
-        self._program_sub = self.create_subscription(
-            StepProgram, 'board/program', self.program_callback, DEFAULT_QOS, raw=True)
-        self._reset_srv = self.create_service(Reset, '~/reset', self.reset_callback)
+        if self._world is None:
+            self._reset_srvs = [self.create_service(
+                Reset, '~/reset', lambda rq, rs: self._reset_callback('', rq, rs))]
+        else:
+            self._reset_srvs = [
+                self.create_service(Reset, f'{name}/{self.get_name()}/reset',
+                                    lambda rq, rs, name=name: self._reset_callback(name, rq, rs))
+                for name in self._platforms]
+            self._publish_world_frames()
         self._pause_srv = self.create_service(SetBool, '~/pause', self.pause_callback)
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.add_post_set_parameters_callback(self._post_set_parameters)
-        self._init_messages()
-        self._publish_description()
+        self._clock_msg = Clock()
+        self._tf_msg = TFMessage()
         self.get_logger().info(
-            f'simulating platform and board ({model} motors, board at '
+            f'simulating {self._what()} ({model} motors, board at '
             f'{self._board_config.rate_hz:g} Hz), publishing at '
-            f'{self._core.publish_rate_hz:g} Hz, real-time factor {self._rtf:g}, '
-            f'start pose {pose.tolist()}')
+            f'{self._any_core().publish_rate_hz:g} Hz, real-time factor {self._rtf:g}, '
+            f'{where}')
         self._thread = threading.Thread(target=self._run, name='simulator-loop', daemon=True)
         self._thread.start()
+
+    def _what(self):
+        if self._world is None:
+            return 'platform and board'
+        return (f'{len(self._platforms)} platforms of {self._world_file} on one clock, '
+                'each with its board')
+
+    def _any_core(self):
+        return next(iter(self._platforms.values())).core
+
+    def _warn_unused_in_world(self):
+        for name, default in (('frame_prefix', ''), ('initial_pose', [0.0, 0.0, 0.0])):
+            value = self.get_parameter(name).value
+            if list(value) != list(default) if name == 'initial_pose' else value != default:
+                self.get_logger().warning(f'parameter {name!r} does not apply with a world '
+                                          '(the world file names the platforms and poses)')
+
+    def _publish_world_frames(self):
+        """/tf_static: world -> <name>/odom, identity (every odom is the world frame)."""
+        self._static_pub = self.create_publisher(TFMessage, '/tf_static', DESCRIPTION_QOS)
+        transforms = []
+        for p in self._platforms.values():
+            tf = TransformStamped()
+            tf.header.frame_id = WORLD_FRAME
+            tf.child_frame_id = p.prefix + 'odom'
+            tf.transform.rotation.w = 1.0
+            transforms.append(tf)
+        self._static_pub.publish(TFMessage(transforms=transforms))
 
     # -- parameters --------------------------------------------------------------------
     def _declare_node_parameters(self):
@@ -219,6 +262,12 @@ class SimulatorNode(Node):
             '(so at most leg_forces_rate_hz); 0 = off', 0.0, 100.0))
         self.declare_parameter('marker_scale_m_per_n', 0.05, double_descriptor(
             'length of the force arrows per newton [m/N]', 1e-6, 10.0))
+        self.declare_parameter('world', '', ParameterDescriptor(
+            description='world file (YAML: platforms with name, pose and parameter '
+                        'overrides, the workspace rectangle): simulate all of them on one '
+                        "clock, each under its name; '' = one platform (read at start-up)",
+            type=ParameterType.PARAMETER_STRING, read_only=True,
+            additional_constraints='a path, e.g. config/three_robots.yaml'))
 
     def _frame_prefix(self):
         prefix = self.get_parameter('frame_prefix').value
@@ -249,12 +298,23 @@ class SimulatorNode(Node):
         reason = self._failed_motor_reason(text)
         if reason:
             raise ValueError(reason)
-        for i, name in enumerate(MOTORS):
-            self._core.bs.fail_motor(i, name in text.upper())
+        for p in self._platforms.values():
+            for i, name in enumerate(MOTORS):
+                p.core.bs.fail_motor(i, name in text.upper())
+
+    def _platform_params(self, params):
+        """The parameters of each platform for node parameters ``params``: {name: Params}."""
+        return {name: params.replace(**self._overrides[name]) if self._overrides.get(name)
+                else params for name in self._platforms}
 
     def _on_set_parameters(self, parameters):
-        """Refuse invalid values with a reason (descriptor ranges are checked before)."""
-        ok, reason, _ = check_platform_update(self._params, parameters)
+        """Validate only (descriptor ranges are checked before); the post-set callback applies."""
+        ok, reason, params = check_platform_update(self._params, parameters)
+        if ok and params is not self._params and self._overrides:
+            try:      # every platform's overrides on top of the new values
+                self._platform_params(params)
+            except ValueError as exc:
+                ok, reason = False, f'with the world file overrides: {exc}'
         if ok:
             ok, reason, _ = check_board_update(self, parameters)
         for p in parameters:
@@ -276,70 +336,50 @@ class SimulatorNode(Node):
         names = {p.name: p.value for p in parameters}
         with self._lock:
             if ok and params is not self._params:
-                self._core.set_params(params)
                 self._params = params
-                self._publish_description()
+                for name, values in self._platform_params(params).items():
+                    self._platforms[name].set_params(values)
                 self.get_logger().info('platform parameters updated')
             if names.keys() & set(_RATE_NAMES):
                 rates = [names.get(n, self.get_parameter(n).value) for n in _RATE_NAMES]
-                self._core.set_rates(*rates)
+                for p in self._platforms.values():
+                    p.core.set_rates(*rates)
                 self._restart = True
             if 'markers_rate_hz' in names:
-                self._markers_period = self._period(names['markers_rate_hz'])
-                self._markers_due = 0.0
+                for p in self._platforms.values():
+                    p.markers_period = self._period(names['markers_rate_hz'])
+                    p.markers_due = 0.0
             if 'real_time_factor' in names:
                 self._rtf = names['real_time_factor']
                 self._restart = True
             if 'failed_motors' in names:
                 self._apply_failed_motors(names['failed_motors'])
                 self.get_logger().warning(
-                    f'failed motors now: {self._core.bs.failed_motors or "none"}')
+                    f'failed motors now: {names["failed_motors"].upper() or "none"}')
 
-    # -- host messages (executor thread) ----------------------------------------------
-    def _refuse(self, what, reason):
-        with self._lock:
-            self._rejected += 1
-            self._core.board.reject(f'{what}: {reason}')
-        self.get_logger().warning(f'refused {what}: {reason}', throttle_duration_sec=1.0)
-
-    def motor_command_callback(self, data):
-        """Check a MotorCommand (raw bytes) and queue it for the board's next tick."""
-        msg, values, sin_term, cos_term, reason = check_motor_command(data)
-        if reason:
-            self._refuse('MotorCommand on board/motor_command', reason)
-            return
-        if msg.mode == MotorCommand.VOLTAGE:
-            item = ('voltage', values.tolist(), sin_term.tolist(), cos_term.tolist())
-        else:
-            item = ('omega', values.tolist())
-        with self._lock:
-            self._inbox.append(item)
-
-    def program_callback(self, data):
-        """Check a StepProgram (raw bytes) and queue it for the board's next tick."""
-        msg, reason = decode_program(data)
-        if msg is not None:
-            program, append, reason = program_from_msg(msg)
-        if reason:
-            self._refuse('StepProgram on board/program', reason)
-            return
-        with self._lock:
-            self._inbox.append(('program', program, append))
-
-    def reset_callback(self, request, response):
-        """Put the platform at rest at (x, y, psi) with the board powered up afresh."""
+    # -- services (executor thread) -----------------------------------------------------
+    def _reset_callback(self, name, request, response):
+        """Put a platform at rest at (x, y, psi) with its board powered up afresh."""
         pose = np.array([request.x, request.y, request.psi], dtype=float)
         if not np.all(np.isfinite(pose)):
             response.success = False
             response.message = f'pose must be finite, got {pose.tolist()}'
             return response
+        platform = self._platforms[name]
         with self._lock:
-            self._core.reset(pose)
-            self._inbox.clear()
-            self._twist_reset = True
+            try:
+                if self._world is None:
+                    platform.core.reset(pose)
+                else:
+                    self._world.reset(name, pose)
+            except ValueError as exc:
+                response.success, response.message = False, str(exc)
+                return response
+            platform.was_reset()
             self._restart = True
-            t = self._core.t
-        self.get_logger().info(f'reset to pose {pose.tolist()} at t = {t:.6f} s')
+            t = platform.core.t
+        self.get_logger().info(f'{platform.label}reset to pose {pose.tolist()} at '
+                               f't = {t:.6f} s')
         response.success = True
         response.message = f'reset to x={pose[0]:g} m, y={pose[1]:g} m, psi={pose[2]:g} rad'
         return response
@@ -357,44 +397,51 @@ class SimulatorNode(Node):
         response.message = word if changed else f'already {word}'
         return response
 
-    def _apply_inbox(self):
-        """Hand the queued host messages to the board (lock held, between ticks)."""
-        board = self._core.board
-        while self._inbox:
-            item = self._inbox.popleft()
-            if item[0] == 'voltage':
-                reason = board.command_voltages(*item[1:])
-            elif item[0] == 'omega':
-                reason = board.command_speeds(item[1])
-            elif item[1].blocks or item[2]:
-                reason = board.load_program(item[1], append=item[2])
-            else:
-                reason = board.stop(f'stopped by program {item[1].program_id}')
-            if reason:
-                self._rejected += 1
-                self.get_logger().warning(f'board refused a command: {reason}',
-                                          throttle_duration_sec=1.0)
-
     # -- the loop (its own thread) ---------------------------------------------------------
+    @property
+    def _t(self):
+        """Simulation time of the clock [s] (lock held)."""
+        return self._world.t if self._world is not None else self._any_core().t
+
+    @property
+    def _period_s(self):
+        return self._world.period if self._world is not None else self._any_core().period
+
+    def _failed(self):
+        """Why nothing is simulated ('' while a platform is integrated) (lock held)."""
+        failed = [p.core.failed for p in self._platforms.values()]
+        if all(failed):
+            return failed[0] if len(failed) == 1 else 'every platform is lost: ' + '; '.join(
+                f'{name}: {why}' for name, why in zip(self._platforms, failed))
+        return ''
+
+    def _step(self):
+        """Advance one publish tick (lock held): ``({name: Snapshot}, [WorldEvent])``."""
+        for p in self._platforms.values():
+            p.apply_inbox()
+        if self._world is None:
+            return {'': self._any_core().step()}, []
+        return self._world.step()
+
     def _run(self):
-        pacer = RealTimePacer(self._rtf, self._core.period)
+        pacer = RealTimePacer(self._rtf, self._period_s)
         report_wall = time.perf_counter()
-        report_sim = self._core.t
+        report_sim = self.sim_time
         rtf_achieved = math.nan
         while not self._stop.is_set():
             now = time.perf_counter()
             with self._lock:
                 if self._restart:
                     self._restart = False
-                    pacer.restart(now, self._rtf, self._core.period)
-                paused = self._paused
+                    pacer.restart(now, self._rtf, self._period_s)
+                paused, failed = self._paused, self._failed()
+                t = self._t
             if now - report_wall >= REPORT_PERIOD_S:
-                t = self._core.t
                 if not paused:
                     rtf_achieved = (t - report_sim) / (now - report_wall)
                 self._report(rtf_achieved, paused, pacer.behind_s)
                 report_wall, report_sim = now, t
-            if paused or self._core.failed:
+            if paused or failed:
                 self._stop.wait(0.02)
                 continue
             wait = pacer.wait(now)
@@ -405,18 +452,22 @@ class SimulatorNode(Node):
                 with self._lock:
                     if self._paused:   # paused since the check above: not one tick more
                         continue
-                    self._apply_inbox()
-                    snap = self._core.step()
+                    snaps, events = self._step()
+                    t = self._t
             except Exception as exc:  # noqa: BLE001 -- keep the node up, say why
-                self._core.failed = f'internal error: {exc!r}'
+                for p in self._platforms.values():
+                    p.core.failed = f'internal error: {exc!r}'
                 self.get_logger().error(f'simulation step failed: {traceback.format_exc()}')
                 continue
             pacer.ticked()
-            if self._core.failed:
-                self.get_logger().error(f'simulation failed: {self._core.failed}; call '
-                                        '~/reset to continue')
+            for p in self._platforms.values():
+                if p.core.failed and p.core.failed != p.logged_failure:
+                    p.logged_failure = p.core.failed
+                    self.get_logger().error(f'{p.label}simulation failed: {p.core.failed}; '
+                                            'call ~/reset to continue')
+            self._take_events(events)
             try:
-                self._publish(snap)
+                self._publish(snaps, t)
             except Exception as exc:  # noqa: BLE001 -- the context shut down under us
                 if self._stop.is_set() or not self.context.ok():
                     return
@@ -424,114 +475,36 @@ class SimulatorNode(Node):
             if self._rtf == 0.0:
                 time.sleep(0)   # let the executor thread take the GIL
 
-    # -- messages ----------------------------------------------------------------------
-    def _init_messages(self):
-        self._odom = Odometry()
-        odom_frame, base_frame = self._prefix + 'odom', self._prefix + 'base_link'
-        self._odom.header.frame_id = odom_frame
-        self._odom.child_frame_id = base_frame
-        self._joints = JointState()
-        self._joints.name = list(MOTOR_NAMES)
-        self._tf = TransformStamped()
-        self._tf.header.frame_id = odom_frame
-        self._tf.child_frame_id = base_frame
-        self._tf_msg = TFMessage(transforms=[self._tf])
-        self._legs = LegForces()
-        self._legs.header.frame_id = base_frame
-        self._legs.friction = [Vector3(), Vector3(), Vector3()]
-        self._clock_msg = Clock()
-        self._status_msg = BoardStatus()
-        self._tip_logged = False
+    def _take_events(self, events):
+        for event in events:
+            self.get_logger().error(f'world: {event.message}')
+            self._events = (self._events + [event])[-EVENTS_KEPT:]
 
-    def _publish(self, snap):
-        count = self._published
-        for report in snap.reports:
-            self._status_pub.publish(status_to_msg(self._offset(report), self._status_msg))
-            count['board/status'] += 1
-            if report.event_name in ('fault', 'rejected'):
-                self.get_logger().warning(f'board {report.event_name}: {report.message}')
-        for t, kind, index in snap.events:
-            if kind in ('tip', 'hop') and not self._tip_logged:
-                self._tip_logged = True
-                self.get_logger().warning(
-                    f'platform {"hopped" if kind == "hop" else "tipped"} (leg '
-                    f'{"ABC"[index] if 0 <= index < 3 else "?"} at t = {t:.6f} s); the '
-                    'platform is no longer integrated until ~/reset')
-        stamp = stamp_from_seconds(snap.t)
-        x, y, psi = (float(v) for v in snap.pose)
-        qz, qw = math.sin(0.5 * psi), math.cos(0.5 * psi)
-        odom = self._odom
-        odom.header.stamp = stamp
-        pos, ori = odom.pose.pose.position, odom.pose.pose.orientation
-        pos.x, pos.y, ori.z, ori.w = x, y, qz, qw
-        if self._mean_twist is None:
-            vx, vy, wz = (float(v) for v in snap.twist)
-        else:
-            if self._twist_reset:
-                self._twist_reset = False
-                self._mean_twist.clear()
-            vx, vy, wz = self._mean_twist.update(snap.t, (x, y, psi), snap.twist, snap.speeds)
-        odom.twist.twist.linear.x, odom.twist.twist.linear.y = vx, vy
-        odom.twist.twist.angular.z = wz
-        self._odom_pub.publish(odom)
-        count['odom'] += 1
-        joints = self._joints
-        joints.header.stamp = stamp
-        joints.position = snap.angles.tolist()
-        joints.velocity = snap.speeds.tolist()
-        joints.effort = snap.torques.tolist()
-        self._joint_pub.publish(joints)
-        count['joint_states'] += 1
-        if self._clock_pub is not None:
-            self._clock_msg.clock = stamp
-            self._clock_pub.publish(self._clock_msg)
-            count['/clock'] += 1
-        if snap.tf:
-            tf = self._tf
-            tf.header.stamp = stamp
-            tr, rot = tf.transform.translation, tf.transform.rotation
-            tr.x, tr.y, rot.z, rot.w = x, y, qz, qw
+    def _publish(self, snaps, t):
+        """Publish the platforms' snapshots, then /tf and /clock once (stamp ``t``)."""
+        transforms = []
+        scale = self.get_parameter('marker_scale_m_per_n').value
+        for name, snap in snaps.items():
+            p = self._platforms[name]
+            tf = p.publish(snap, t if p.core.failed else None, scale)
+            if tf is not None:
+                transforms.append(tf)
+        if transforms:
+            self._tf_msg.transforms = transforms
             self._tf_pub.publish(self._tf_msg)
-            count['/tf'] += 1
-        report = snap.legs
-        if report is not None:
-            legs = self._legs
-            legs.header.stamp = stamp
-            legs.normal = report.normal.tolist()
-            for vec, (fx, fy) in zip(legs.friction, report.friction.tolist()):
-                vec.x, vec.y = fx, fy
-            legs.sliding = [bool(v) for v in report.sliding]
-            legs.state = STATE_CODES[report.state]
-            legs.mode = snap.mode
-            self._legs_pub.publish(legs)
-            count['leg_forces'] += 1
-            if self._markers_period and snap.t >= self._markers_due:
-                self._markers_due = snap.t + self._markers_period
-                scale = self.get_parameter('marker_scale_m_per_n').value
-                self._markers_pub.publish(leg_force_markers(
-                    report, self._legs_xy, self._prefix + 'base_link', stamp, scale,
-                    0.02 * self._params.platform.l))
-
-    def _publish_description(self):
-        """Publish the URDF of the current parameters on robot_description (latched)."""
-        self._legs_xy = leg_positions(self._params.platform)
-        self._description_pub.publish(String(data=robot_description(self._params,
-                                                                    self._prefix)))
-
-    def _offset(self, report):
-        """Return a board report on the published clock (board time restarts at a reset)."""
-        shift = self._core.t - self._core.bs.t
-        if not shift:
-            return report
-        return BoardReport(**{**report.__dict__, 't': report.t + shift})
+            self._published['/tf'] += 1
+        if self._clock_pub is not None:
+            self._clock_msg.clock = stamp_from_seconds(t)
+            self._clock_pub.publish(self._clock_msg)
+            self._published['/clock'] += 1
 
     def _report(self, rtf, paused, behind_s):
         """Log the achieved real-time factor and publish /diagnostics (1 Hz wall)."""
         with self._lock:
-            core = self._core
-            t, failed = core.t, core.failed
-            state, board = core.bs.sim.state, core.board
-            board_state, fault, rejected = board.state, board.fault, self._rejected
+            t, failed = self._t, self._failed()
+            platforms = {name: p.diagnostic_values() for name, p in self._platforms.items()}
+            lost = {name: p.core.failed for name, p in self._platforms.items() if p.core.failed}
+            events = list(self._events)
         target = self._rtf
         if failed:
             level, text = DiagnosticStatus.ERROR, f'simulation failed: {failed}'
@@ -547,26 +520,36 @@ class SimulatorNode(Node):
         if not paused:   # the figures are on /diagnostics; a terminal sees changes only
             self.get_logger().debug(
                 f'sim time {t:.3f} s, real-time factor {rtf_text} (target '
-                f'{"max" if target == 0 else f"{target:g}"}), board {board_state}, '
-                f'platform {state}')
+                f'{"max" if target == 0 else f"{target:g}"})')
         if (level, paused) != self._logged_state:   # running, paused, behind, failed
             self._logged_state = (level, paused)
             self.get_logger().info(f'{text} (sim time {t:.3f} s)')
-        status = DiagnosticStatus(
-            level=level, name=f'{self.get_name()}: simulation', message=text,
-            hardware_id='vibrobot_simulator',
-            values=[KeyValue(key='real_time_factor', value=rtf_text if not paused else '0'),
-                    KeyValue(key='target_real_time_factor', value=f'{target:g}'),
-                    KeyValue(key='behind_wall_clock_s', value=f'{behind_s:.6f}'),
-                    KeyValue(key='sim_time_s', value=f'{t:.6f}'),
-                    KeyValue(key='state', value=state),
-                    KeyValue(key='board_state', value=board_state),
-                    KeyValue(key='board_fault', value=fault),
-                    KeyValue(key='paused', value=str(paused).lower()),
-                    KeyValue(key='rejected_commands', value=str(rejected))]
-            + [KeyValue(key=f'published {topic}', value=str(n))
-               for topic, n in self._published.items()])
-        msg = DiagnosticArray(status=[status])
+        values = [KeyValue(key='real_time_factor', value=rtf_text if not paused else '0'),
+                  KeyValue(key='target_real_time_factor', value=f'{target:g}'),
+                  KeyValue(key='behind_wall_clock_s', value=f'{behind_s:.6f}'),
+                  KeyValue(key='sim_time_s', value=f'{t:.6f}'),
+                  KeyValue(key='paused', value=str(paused).lower())]
+        values += [KeyValue(key=f'published {topic}', value=str(n))
+                   for topic, n in self._published.items()]
+        statuses = []
+        if self._world is None:
+            values += platforms['']
+        else:
+            values += [KeyValue(key='platforms', value=' '.join(self._platforms)),
+                       KeyValue(key='world_events', value=str(len(events)))]
+            values += [KeyValue(key=f'event {e.t:.6f} s', value=e.message) for e in events]
+            if events and level == DiagnosticStatus.OK:
+                level, text = DiagnosticStatus.WARN, f'{text}; last event: {events[-1].message}'
+            for name, kvs in platforms.items():
+                statuses.append(DiagnosticStatus(
+                    level=DiagnosticStatus.ERROR if name in lost else DiagnosticStatus.OK,
+                    name=f'{self.get_name()}: {name}',
+                    message=f'lost: {lost[name]}' if name in lost else 'simulated',
+                    hardware_id=f'vibrobot_simulator/{name}', values=kvs))
+        status = DiagnosticStatus(level=level, name=f'{self.get_name()}: simulation',
+                                  message=text, hardware_id='vibrobot_simulator',
+                                  values=values)
+        msg = DiagnosticArray(status=[status] + statuses)
         msg.header.stamp = stamp_from_seconds(t)
         try:
             self._diag_pub.publish(msg)
@@ -587,12 +570,23 @@ class SimulatorNode(Node):
     def sim_time(self):
         """Published simulation time [s] (monotonic across resets)."""
         with self._lock:
-            return self._core.t
+            return self._t
 
     @property
     def core(self):
-        """The :class:`SimulatorCore` (for tests in the same process; take the lock)."""
-        return self._core
+        """The :class:`SimulatorCore` (of the first platform in a world; take the lock)."""
+        return self._any_core()
+
+    @property
+    def world(self):
+        """The :class:`~vibrobot_ros.world.World`, or None for one platform."""
+        return self._world
+
+    @property
+    def rejected_commands(self):
+        """Host messages refused so far, every platform's."""
+        with self._lock:
+            return sum(p.rejected for p in self._platforms.values())
 
 
 def main(args=None):

@@ -20,7 +20,7 @@ import math
 import re
 
 from .geometry import base_polygon, outside, separation
-from ..params import load_params, PARAMETER_SCHEMA, read_yaml
+from ..params import load_params, PARAMETER_SCHEMA, Params, read_yaml
 
 __all__ = ['PlatformSpec', 'WorldConfig', 'load_world', 'world_from_mapping']
 
@@ -88,7 +88,10 @@ def _platform(entry, index, base_config, source):
         raise ValueError(f'{where}: unknown parameter(s) {", ".join(map(repr, bad))}; '
                          f'known keys: {", ".join(PARAMETER_SCHEMA)}')
     try:
-        params = load_params(base_config, overrides=list(overrides.items()))
+        if isinstance(base_config, Params):    # e.g. the simulator node's parameters
+            params = base_config.replace(**overrides)
+        else:
+            params = load_params(base_config, overrides=list(overrides.items()))
     except ValueError as exc:
         raise ValueError(f'{where}: {exc}') from None
     return PlatformSpec(name=name, pose=pose, params=params, overrides=dict(overrides))
@@ -111,7 +114,12 @@ def _workspace(value, source):
 
 
 def world_from_mapping(data, source='world', base_config=None):
-    """Validate a parsed world file; return a :class:`WorldConfig`."""
+    """
+    Validate a parsed world file; return a :class:`WorldConfig`.
+
+    ``base_config``: the parameters the platforms' overrides apply to: a parameter file
+    (default: the shipped ``config/platform.yaml``) or a :class:`~vibrobot_ros.params.Params`.
+    """
     if not isinstance(data, dict):
         raise ValueError(f'{source}: expected a mapping with platforms (and workspace)')
     unknown = sorted(set(data) - _TOP_KEYS)

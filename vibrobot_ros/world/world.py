@@ -6,21 +6,28 @@ tick, so the world is as deterministic as one platform.  After every board tick 
 checks, on the bases' triangles (:mod:`.geometry`):
 
 * **contact**: two bases that touch (signed separation <= 0) are a *collision*: both boards
-  stop (0 V, queue cleared; the platforms coast to rest), and a :class:`WorldEvent` gives the
+  trip with fault ``collision`` (0 V, queue cleared, a FAULT report naming the other platform,
+  the time and the point; the platforms coast to rest), and a :class:`WorldEvent` gives the
   time of contact (the zero crossing of the separation between the two ticks), the point (in
   the overlap) and the pair.  The bases are not given contact forces: like a bumper, the
   contact stops the motors, and while the two stay in contact any motion that deepens it
   stops them again, so neither passes through the other (the overlap stays below the motion
   of one board tick, well under a micrometre).
 * **workspace edge**: a platform with a leg outside the workspace rectangle has *fallen* off
-  the table: its board stops, its core integrates no more (:meth:`SimulatorCore.halt`) and
-  a WorldEvent says which leg, where and when.
+  the table: its board trips with fault ``fell``, its core integrates no more
+  (:meth:`SimulatorCore.halt`) and a WorldEvent says which leg, where and when.
+
+:meth:`World.reset` puts a platform back (a lost one too) where it touches no other and
+stands on the table.
 """
 
 from dataclasses import dataclass
 import math
 
+import numpy as np
+
 from .geometry import base_polygon, circumradius, contact_point, outside, separation
+from ..board.status import FAULT_COLLISION, FAULT_FELL
 from ..simulator_core import SimulatorCore
 
 __all__ = ['World', 'WorldEvent']
@@ -95,6 +102,36 @@ class World:
         for core in self.cores.values():
             core.set_rates(publish_rate_hz, tf_rate_hz, leg_forces_rate_hz)
 
+    @property
+    def period(self):
+        """Simulation time of one publish tick [s]."""
+        return self.ticks_per_publish * self._dt
+
+    def reset(self, name, pose):
+        """
+        Put platform ``name`` at rest at ``pose``, its board powered up; the clock goes on.
+
+        ValueError (the reason in words) for a pose that is not 3 finite numbers, has a
+        leg off the workspace or overlaps another platform; nothing changes then.
+        """
+        pose = np.asarray(pose, dtype=float)
+        if pose.shape != (3,) or not np.all(np.isfinite(pose)):
+            raise ValueError(f'pose must be 3 finite numbers [x, y, psi], got {pose.tolist()}')
+        core = self.cores[name]
+        poly = base_polygon(core.bs.params.platform, pose)
+        if self.workspace is not None:
+            legs = outside(poly, self.workspace)
+            if legs:
+                raise ValueError(f'{name} at {pose.tolist()}: leg {"ABC"[legs[0]]} is off the '
+                                 f'workspace x {list(self.workspace[0])}, y '
+                                 f'{list(self.workspace[1])} m')
+        for other in self._names:
+            if other != name and separation(poly, self.polygon(other)) <= 0.0:
+                raise ValueError(f'{name} at {pose.tolist()} would overlap {other}')
+        core.reset(pose, t=self.t)
+        for pair in [p for p in self._gap if name in p]:
+            del self._gap[pair]
+
     def step(self):
         """Advance one publish tick; return ``({name: Snapshot}, [WorldEvent, ...])``."""
         events = []
@@ -144,7 +181,7 @@ class World:
                                f'({x * 1e3:.4f}, {y * 1e3:.4f}) mm is outside x '
                                f'{list(self.workspace[0])}, y {list(self.workspace[1])} m '
                                f'(t = {t:.6f} s)')
-                    core.halt(message)
+                    core.halt(message, FAULT_FELL)
                     events.append(WorldEvent(t, 'fell', (name,), (x, y), message))
         self._t_prev = t
         return events
@@ -171,8 +208,8 @@ class World:
             x, y = (float(v) for v in contact_point(polys[a], polys[b]))
             message = (f'collision of {a} and {b} at ({x * 1e3:.4f}, {y * 1e3:.4f}) mm, '
                        f't = {t_contact:.6f} s: both stopped')
-            ca.bs.board.stop(message)
-            cb.bs.board.stop(message)
+            ca.bs.board.trip(FAULT_COLLISION, message)
+            cb.bs.board.trip(FAULT_COLLISION, message)
             return WorldEvent(float(t_contact), 'collision', (a, b), (x, y), message)
         if gap < before - _DEEPER:
             # still in contact and pressed deeper: stop again (no event: same contact)
