@@ -19,6 +19,8 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy
 from nav_msgs.msg import Odometry  # noqa: I100 -- ROS messages after rclpy
 
 from vibrobot_ros.nodes.common import DEFAULT_QOS
+from vibrobot_ros.planning import pose_error
+from vibrobot_ros.planning.planner import compose
 
 COMMAND_PERIOD = 0.05    # s, wall
 #: Subscribe the sensor streams (joint_states, leg_forces, markers: best effort) with this:
@@ -98,3 +100,16 @@ def stop_process(proc, timeout=10.0):
             proc.kill()
             proc.wait()
     return proc.returncode
+
+
+def segment_errors(plan, result, start=(0.0, 0.0, 0.0)):
+    """(error, limit) per segment: from the pose at rest where it began, max(1 step, 1 %)."""
+    out = []
+    pose = start
+    for k, sp in enumerate(plan.segments):
+        end = (result.segment_x[k], result.segment_y[k], result.segment_psi[k])
+        error = pose_error(sp.segment.kind, end, compose(pose, sp.target))
+        size = sp.segment.distance or abs(sp.segment.angle)
+        out.append((error, max(sp.step_size, 0.01 * size)))
+        pose = end
+    return out

@@ -27,7 +27,7 @@ from rclpy.parameter import Parameter
 from action_msgs.msg import GoalStatus  # noqa: I100 -- ROS messages after rclpy
 from geometry_msgs.msg import Twist, Vector3
 from rcl_interfaces.srv import SetParameters
-from system_client import stamp_s, stop_process, SystemClient
+from system_client import segment_errors, stamp_s, stop_process, SystemClient
 from vibrobot_interfaces.action import FollowPath
 from vibrobot_interfaces.msg import BoardStatus, PathSegment, StepCommand
 from vibrobot_interfaces.srv import Reset
@@ -35,8 +35,7 @@ from vibrobot_interfaces.srv import Reset
 from vibrobot_ros.nodes.common import DEFAULT_QOS
 from vibrobot_ros.nodes.planner import PLANNER_SPEED_MARGIN
 from vibrobot_ros.params import load_params
-from vibrobot_ros.planning import load_path, plan_path, pose_error, Segment
-from vibrobot_ros.planning.planner import compose
+from vibrobot_ros.planning import load_path, plan_path, Segment
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 CONFIG = os.path.join(ROOT, 'config', 'platform.yaml')
@@ -142,19 +141,6 @@ def rig(ros_env):
         codes = {name: stop_process(proc) for name, proc in reversed(list(procs.items()))}
     logs = {name: proc.stdout.read().decode(errors='replace') for name, proc in procs.items()}
     assert codes == {'planner': 0, 'driver': 0, 'simulator': 0}, logs
-
-
-def segment_errors(plan, result, start=(0.0, 0.0, 0.0)):
-    """(error, limit) per segment: from the pose at rest where it began, max(1 step, 1 %)."""
-    out = []
-    pose = start
-    for k, sp in enumerate(plan.segments):
-        end = (result.segment_x[k], result.segment_y[k], result.segment_psi[k])
-        error = pose_error(sp.segment.kind, end, compose(pose, sp.target))
-        size = sp.segment.distance or abs(sp.segment.angle)
-        out.append((error, max(sp.step_size, 0.01 * size)))
-        pose = end
-    return out
 
 
 def test_short_path_segments_end_within_a_step_or_one_percent(rig):
