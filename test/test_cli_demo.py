@@ -285,7 +285,7 @@ def test_demo_names_a_node_that_dies_and_stops_the_others(ros_env, tmp_path):
     assert not _processes_of(out)
 
 
-@pytest.mark.parametrize('case', ['non-empty', 'domain', 'timeout', 'long-path'])
+@pytest.mark.parametrize('case', ['non-empty', 'domain', 'timeout', 'long-path', 'world'])
 def test_demo_refuses_bad_input_before_starting_anything(ros_env, tmp_path, case):
     out = tmp_path / 'out'
     args = ['--path', SHORT_PATH]
@@ -297,6 +297,11 @@ def test_demo_refuses_bad_input_before_starting_anything(ros_env, tmp_path, case
         args += ['--domain-id', '240']
     elif case == 'timeout':
         args += ['--timeout', '-1']
+    elif case == 'world':          # two bases on top of each other
+        world = tmp_path / 'world.yaml'
+        world.write_text('platforms:\n  - {name: r1, pose: [0, 0, 0]}\n'
+                         '  - {name: r2, pose: [0.01, 0, 0]}\n')
+        args += ['--world', str(world)]
     else:
         path = tmp_path / 'km.yaml'
         path.write_text('segments:\n  - kind: translate\n    distance: 1000.0\n')
@@ -306,8 +311,10 @@ def test_demo_refuses_bad_input_before_starting_anything(ros_env, tmp_path, case
     assert proc.returncode == 2, proc.stdout[-2000:] + proc.stderr[-2000:]
     (line,) = proc.stderr.strip().splitlines()
     needle = {'non-empty': 'not empty', 'domain': '0-232', 'timeout': '--timeout',
-              'long-path': '--max-path-length'}[case]
+              'long-path': '--max-path-length', 'world': "'r1' and 'r2' overlap"}[case]
     assert needle in line
+    if case == 'world':
+        assert not out.exists()
     if case == 'non-empty':        # untouched
         assert sorted(os.listdir(out)) == ['logs', 'summary.json']
         assert (out / 'summary.json').read_text() == 'mine' and not os.listdir(out / 'logs')

@@ -26,12 +26,14 @@ class StartupError(RuntimeError):
 class DemoClient:
     """Send one path goal, follow its feedback, and hand over the result and the poses."""
 
-    def __init__(self, segments, max_step):
+    def __init__(self, segments, max_step, namespace=''):
         self._segments = list(segments)
         self._max_step = float(max_step)
         self._context = rclpy.Context()
         rclpy.init(context=self._context)   # a context of its own: no signal handlers
-        self._node = Node('vibrobot_demo', context=self._context)
+        # in a namespace (a world's platform: /r1) its follow_path and odom are /r1/...
+        self._node = Node('vibrobot_demo', namespace=namespace or None,
+                          context=self._context)
         self._executor = SingleThreadedExecutor(context=self._context)
         self._executor.add_node(self._node)
         self._client = ActionClient(self._node, FollowPath, 'follow_path')
@@ -39,6 +41,7 @@ class DemoClient:
         self._odom_sub = self._node.create_subscription(Odometry, 'odom', self._on_odom,
                                                         DEFAULT_QOS, raw=True)
         self._odom_raw = None
+        self._odom_topic = self._node.resolve_topic_name('odom')
         self._latest = (None, None)  # newest decoded (x, y, psi), its sim time [s]
         self._first = None           # (sim time, wall time, pose) at goal start
         self._feedback = None
@@ -94,7 +97,7 @@ class DemoClient:
         while True:
             self.spin(0.1)
             recorder = any(info.node_name == 'recorder' for info in
-                           self._node.get_subscriptions_info_by_topic('/odom'))
+                           self._node.get_subscriptions_info_by_topic(self._odom_topic))
             if self._client.server_is_ready() and self.pose is not None and recorder:
                 return
             dead = group.exited()

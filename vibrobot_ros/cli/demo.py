@@ -96,6 +96,10 @@ def add_parser(subparsers, common):
                    help='simulator pacing: 1 = wall clock (default), larger = faster')
     p.add_argument('--timeout', type=float, default=600.0, metavar='S',
                    help='cancel the path after this many seconds of wall time (default 600)')
+    p.add_argument('--world', metavar='FILE', default=None,
+                   help='world file (e.g. config/three_robots.yaml): every platform in it runs '
+                        'the path from its own start pose at once; one recording, an x-y plot '
+                        'of every path (plots/world_xy.png); status 1 if any goal fails')
     p.add_argument('--max-path-length', type=float, default=MAX_PATH_LENGTH_M, metavar='M',
                    help='refuse paths whose translations add up to more (default '
                         f'{MAX_PATH_LENGTH_M:g} m)')
@@ -158,6 +162,9 @@ def run(args, params):
     domain_id = check_domain_id(args.domain_id)
     path_file = args.path or _config_file(DEFAULT_PATH)
     segments, options = load_path(path_file)
+    if args.world:
+        return _signals_around(lambda interrupted, phase: _world_demo(
+            args, params, segments, options, path_file, domain_id, interrupted, phase))
     max_step = float(options.get('max_step', 0.0) or 0.0)
     check_path_length(params, segments, PLANNER_SPEED_MARGIN, args.max_path_length,
                       source=path_file)
@@ -170,6 +177,20 @@ def run(args, params):
     out = os.path.abspath(_out_dir(args.output))
     _check_output(out)
 
+    def demo(interrupted, phase):
+        os.makedirs(out, exist_ok=True)
+        return _demo(args, params, segments, plan, max_step, seconds, path_file, out,
+                     domain_id, interrupted, phase)
+    return _signals_around(demo)
+
+
+def _world_demo(*args):
+    from .demo_world import run_world
+    return run_world(*args)
+
+
+def _signals_around(demo):
+    """Run ``demo(interrupted, phase)`` with SIGINT/SIGTERM recorded (a Ctrl-C cancels)."""
     interrupted = []
     phase = {'plotting': False}
 
@@ -180,9 +201,7 @@ def run(args, params):
 
     old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
     try:
-        os.makedirs(out, exist_ok=True)
-        return _demo(args, params, segments, plan, max_step, seconds, path_file, out,
-                     domain_id, interrupted, phase)
+        return demo(interrupted, phase)
     finally:
         for s, handler in old.items():
             signal.signal(s, handler)

@@ -48,7 +48,7 @@ import numpy as np
 from ..recording import reader
 
 __all__ = ['FOLD_MIN_SAMPLES', 'ZOOM_REVOLUTIONS', 'fold_by_phase', 'motion_blocks',
-           'plot_recording', 'zoom_window']
+           'plot_recording', 'plot_world_paths', 'zoom_window']
 
 #: Motor revolutions (= platform steps) in each zoom panel.
 ZOOM_REVOLUTIONS = 8
@@ -481,3 +481,77 @@ def plot_recording(recording_dir, out_dir=None, mu=None, log=print, waypoints=No
     else:
         paths += _plot_motor_speeds(joints, blocks, out_dir)
     return paths
+
+
+def plot_world_paths(recording_dir, out_path, names, waypoints=None, world=None):
+    """
+    Write the x-y plot of several platforms of one recording (``vibrobot demo --world``).
+
+    ``names``: the platforms' namespaces (their ``/<name>/odom`` in the recording);
+    ``waypoints``: ``{name: [(x, y, psi), ...]}`` segment targets in the world frame;
+    ``world``: the :class:`~vibrobot_ros.world.WorldConfig` (the table and the bases).
+    Left, the table: the workspace rectangle and each base at its start (outline) and its
+    end (filled); right, one panel per platform: its path from /odom relative to its
+    start [µm], with the planned straight segments through the waypoints.  A platform
+    without odom in the recording is said so in its panel.  Returns the path written.
+    """
+    from ..world import base_polygon
+    odoms = {name: reader.odom_arrays(recording_dir, f'/{name}/odom') for name in names}
+    specs = {p.name: p for p in world.platforms} if world is not None else {}
+    fig = _figure(2, 3.2 * max(2, len(names)))
+    grid = fig.add_gridspec(len(names), 2, width_ratios=[1.2, 1.0])
+    table = fig.add_subplot(grid[:, 0])
+    described = []
+    if world is not None and world.workspace is not None:
+        (x0, x1), (y0, y1) = world.workspace
+        table.plot([x0, x1, x1, x0, x0], [y0, y0, y1, y1, y0], color='0.3', lw=1.0,
+                   label='workspace')
+    for i, name in enumerate(names):
+        colour = f'C{i}'
+        odom = odoms[name]
+        ax = fig.add_subplot(grid[i, 1])
+        if odom is None:
+            ax.text(0.5, 0.5, f'{name}: no /{name}/odom in the recording', ha='center',
+                    va='center', transform=ax.transAxes, fontsize=9)
+            ax.set_axis_off()
+            described.append(f'{name}: no odom')
+            continue
+        x, y = odom['x'], odom['y']
+        start = (x[0], y[0], odom['psi'][0])
+        end = (x[-1], y[-1], odom['psi'][-1])
+        ax.plot((x - start[0]) * 1e6, (y - start[1]) * 1e6, color=colour, lw=1.5,
+                label=f'{name} achieved')
+        targets = (waypoints or {}).get(name) or []
+        if targets:
+            xs = [start[0]] + [p[0] for p in targets]
+            ys = [start[1]] + [p[1] for p in targets]
+            ax.plot((np.array(xs) - start[0]) * 1e6, (np.array(ys) - start[1]) * 1e6, '--',
+                    color='0.4', lw=1.0, label='planned')
+            ax.plot((np.array(xs[1:]) - start[0]) * 1e6, (np.array(ys[1:]) - start[1]) * 1e6,
+                    'D', color='0.4', ms=5, mfc='none')
+        ax.set_xlabel('x - x0 [µm]')
+        ax.set_ylabel('y - y0 [µm]')
+        ax.set_aspect('equal', adjustable='datalim')
+        ax.grid(True, alpha=0.3)
+        ax.legend(loc='best', fontsize=8)
+        _plain(ax)
+        ax.set_title(f'/{name}: path from its start ({x[0]:.3f}, {y[0]:.3f}) m', fontsize=10)
+        spec = specs.get(name)
+        if spec is not None:
+            for pose, fill in ((start, False), (end, True)):
+                poly = base_polygon(spec.params.platform, pose)
+                table.fill(poly[:, 0], poly[:, 1], facecolor=colour if fill else 'none',
+                           edgecolor=colour, alpha=0.35 if fill else 1.0,
+                           label=f'{name} ({"end" if fill else "start"})')
+        table.plot(x, y, color=colour, lw=2.0)
+        described.append(f'{name}: {len(x)} samples, moved '
+                         f'{math.hypot(end[0] - start[0], end[1] - start[1]) * 1e6:.1f} µm')
+    table.set_xlabel('x [m]')
+    table.set_ylabel('y [m]')
+    table.set_aspect('equal', adjustable='datalim')
+    table.grid(True, alpha=0.3)
+    table.legend(loc='best', fontsize=7)
+    table.set_title('The table: bases at the start (outline) and the end (filled)', fontsize=10)
+    fig.suptitle(f'{len(names)} platforms in one world (paths from /<name>/odom)')
+    os.makedirs(os.path.dirname(os.path.abspath(out_path)), exist_ok=True)
+    return _save(fig, out_path, '; '.join(described))
