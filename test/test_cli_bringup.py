@@ -5,7 +5,9 @@ Started as a user would, on this module's ROS_DOMAIN_ID: with ``--backend sim``
 the simulator, driver and planner come up (the planner's /follow_path action and
 the simulator's /odom are on the graph); with ``--backend hardware`` the bridge
 takes the simulator's place on a board emulator's pty; SIGINT stops every node
-with status 0; a missing ``--port`` is refused.
+with status 0; a missing ``--port`` is refused; so is a bad ``--world`` file or
+``--world`` with the hardware backend, before anything starts (the world bringup itself:
+test_system_world_bringup.py).
 """
 
 import os
@@ -103,3 +105,18 @@ def test_bringup_unknown_backend_is_refused(ros_env, backend):
     proc = subprocess.run([VIBROBOT, 'bringup', '--backend', backend], env=ros_env(),
                           capture_output=True, text=True, timeout=60)
     assert proc.returncode == 2 and 'invalid choice' in proc.stderr
+
+
+@pytest.mark.parametrize('extra,words', [
+    (['--backend', 'hardware', '--port', '/dev/null'], '--world needs --backend sim'),
+    (['--backend', 'sim'], "unknown key(s) 'robots'"),
+])
+def test_bringup_world_is_checked_before_anything_starts(ros_env, tmp_path, extra, words):
+    world = tmp_path / 'world.yaml'
+    world.write_text('robots: []\n' if '--port' not in extra else
+                     'platforms:\n  - {name: r1, pose: [0, 0, 0]}\n')
+    proc = subprocess.run([VIBROBOT, 'bringup', *extra, '--world', str(world), '--log-dir',
+                           str(tmp_path / 'logs')], env=ros_env(), capture_output=True,
+                          text=True, timeout=60)
+    assert proc.returncode == 2 and words in proc.stderr, proc.stderr
+    assert not (tmp_path / 'logs').exists()
