@@ -29,7 +29,7 @@ class _Recorded:
 
 @pytest.fixture
 def launch_file(monkeypatch):
-    """The launch file's module, loaded over stand-in launch packages."""
+    """Load the launch file's module over stand-in launch packages."""
     stubs = {
         'launch': {'LaunchDescription': _Recorded},
         'launch.actions': {'DeclareLaunchArgument': _Recorded, 'OpaqueFunction': _Recorded},

@@ -120,31 +120,40 @@ def world(ros_env, tmp_path_factory):
     assert 'simulator 0' in out
 
 
+def _graph(node):
+    """Topics, actions, nodes and services on the graph now."""
+    return (dict(node.get_topic_names_and_types()), dict(get_action_names_and_types(node)),
+            set(node.get_node_names_and_namespaces()),
+            {s for s, _ in node.get_service_names_and_types()})
+
+
+def _complete(graph, frames):
+    topics, actions, nodes, services = graph
+    return (all(f'/{n}/{t}' in topics for n in NAMES for t in ROBOT_TOPICS)
+            and all(f'/{n}/follow_path' in actions for n in NAMES)
+            and all((node, f'/{n}') in nodes for n in NAMES for node in ('driver', 'planner'))
+            and all(f'/{n}/simulator/reset' in services for n in NAMES)
+            and all((f'{n}/odom', f'{n}/base_link') in frames for n in NAMES))
+
+
 def test_every_robot_topic_is_under_its_namespace_and_its_frames_prefixed(world):
-    node = world.node
-    assert world.spin_until(
-        lambda: all(f'/{n}/{t}' in dict(node.get_topic_names_and_types())
-                    for n in NAMES for t in ROBOT_TOPICS), 30.0)
-    topics = dict(node.get_topic_names_and_types())
+    # discovery on a busy machine takes its time: wait for the whole graph, then judge it
+    world.spin_until(lambda: _complete(_graph(world.node), world.frames), TIMEOUT)
+    topics, actions, nodes, services = _graph(world.node)
     for name in NAMES:
         for topic in ROBOT_TOPICS:
-            assert f'/{name}/{topic}' in topics
+            assert f'/{name}/{topic}' in topics, sorted(topics)
+        assert f'/{name}/follow_path' in actions, sorted(actions)
+        assert ('driver', f'/{name}') in nodes and ('planner', f'/{name}') in nodes, nodes
+        assert f'/{name}/simulator/reset' in services, sorted(services)
     # nothing of a robot at the root: only what ROS keeps global
     root = {t for t in topics if t.count('/') == 1}
     assert root <= {'/clock', '/tf', '/tf_static', '/diagnostics', '/parameter_events',
                     '/rosout'}, root
-    actions = dict(get_action_names_and_types(node))
-    assert {f'/{n}/follow_path' for n in NAMES} <= set(actions)
     assert '/follow_path' not in actions
-    nodes = set(node.get_node_names_and_namespaces())
     for name in NAMES:
-        assert ('driver', f'/{name}') in nodes and ('planner', f'/{name}') in nodes
-    services = {s for s, _ in node.get_service_names_and_types()}
-    assert {f'/{n}/simulator/reset' for n in NAMES} <= services
-    assert world.spin_until(lambda: all((f'{n}/odom', f'{n}/base_link') in world.frames
-                                        for n in NAMES), 30.0), world.frames
-    for name in NAMES:
-        assert ('world', f'{name}/odom') in world.frames
+        assert (f'{name}/odom', f'{name}/base_link') in world.frames, world.frames
+        assert ('world', f'{name}/odom') in world.frames, world.frames
         odom = world.poses[name][-1]
         assert (odom.header.frame_id, odom.child_frame_id) == (f'{name}/odom',
                                                                f'{name}/base_link')

@@ -92,7 +92,7 @@ class EventClient:
         return [m for m in self.status[name] if m.event == BoardStatus.EVENT_FAULT]
 
     def diagnostic(self, status_name):
-        """The newest /diagnostics status of that name as (level, message, {key: value})."""
+        """Return the newest /diagnostics status of that name: (level, message, {key: value})."""
         for array in reversed(self.diagnostics):
             for s in array.status:
                 if s.name == status_name:

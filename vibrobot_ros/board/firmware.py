@@ -419,7 +419,7 @@ class MotorBoard:
 
     def trip(self, fault, message):
         """
-        A sensor outside the motor loop trips: fault ``fault`` (a code of :mod:`.status`).
+        Trip fault ``fault`` (a code of :mod:`.status`): a sensor outside the motor loop.
 
         For the simulated world's contact and table-edge checks (``FAULT_COLLISION``,
         ``FAULT_FELL``), as a bumper or a cliff sensor would: every motor 0 V (they

@@ -303,7 +303,7 @@ class SimulatorNode(Node):
                 p.core.bs.fail_motor(i, name in text.upper())
 
     def _platform_params(self, params):
-        """The parameters of each platform for node parameters ``params``: {name: Params}."""
+        """Return each platform's parameters for node parameters ``params``: {name: Params}."""
         return {name: params.replace(**self._overrides[name]) if self._overrides.get(name)
                 else params for name in self._platforms}
 

@@ -268,7 +268,7 @@ class PlatformTopics:
         return BoardReport(**{**report.__dict__, 't': report.t + shift})
 
     def diagnostic_values(self):
-        """KeyValues of this platform (lock held): state, board, refusals, counts."""
+        """Return this platform's KeyValues (lock held): state, board, refusals, counts."""
         core = self.core
         board = core.board
         return ([KeyValue(key='state', value=core.bs.sim.state),
