@@ -24,8 +24,9 @@ from vibrobot_ros.planning.planner import compose
 
 COMMAND_PERIOD = 0.05    # s, wall
 #: Subscribe the sensor streams (joint_states, leg_forces, markers: best effort) with this:
-#: a reliable subscription does not match them; keep last 1000 for a client that spins late.
-SENSOR_LISTEN_QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.BEST_EFFORT)
+#: a reliable subscription does not match them.  Keep last 10, as DEFAULT_QOS: a client
+#: that spins late gets the newest samples, not a backlog of stale ones.
+SENSOR_LISTEN_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT)
 
 
 def stamp_s(t):

@@ -194,7 +194,10 @@ def test_sigint_mid_run_gives_a_finalized_complete_bag(session):
         assert m['type_description_hash'] == str(info_pub.topic_type_hash)
         assert by_topic[topic].metadata['topic_type_hash'] == str(info_pub.topic_type_hash)
         (qos,) = m['offered_qos_profiles']
-        assert qos['reliability'] == 'reliable' and qos['durability'] == 'volatile'
+        # the sensor streams are best effort (SENSOR_QOS), the rest reliable
+        sensor = topic in ('/joint_states', '/leg_forces')
+        assert qos['reliability'] == ('best_effort' if sensor else 'reliable'), (topic, qos)
+        assert qos['durability'] == 'volatile'
 
     # vibrobot plot on it
     plots = tmp / 'plots_sigint'
