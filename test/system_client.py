@@ -34,6 +34,32 @@ def stamp_s(t):
     return t.sec + 1e-9 * t.nanosec
 
 
+class RosClient:
+    """A test-side node in a context of its own, spun by one executor."""
+
+    def __init__(self, name):
+        self.context = rclpy.context.Context()
+        rclpy.init(context=self.context)
+        self.node = rclpy.create_node(name, context=self.context)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+
+    def spin_until(self, predicate, timeout):
+        """Spin until ``predicate()`` or ``timeout`` s of wall time; return predicate()."""
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            if predicate():
+                return True
+            self.executor.spin_once(timeout_sec=0.02)
+        return predicate()
+
+    def close(self):
+        """Shut the client's node and context down."""
+        self.executor.shutdown()
+        self.node.destroy_node()
+        rclpy.try_shutdown(context=self.context)
+
+
 class SystemClient:
     """Base client: /odom recording, periodic command, waiting in simulation time."""
 

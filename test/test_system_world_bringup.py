@@ -15,17 +15,14 @@ import os
 import signal
 import subprocess
 import sys
-import time
 
 import pytest
-import rclpy
 from rclpy.action import ActionClient, get_action_names_and_types
-from rclpy.executors import SingleThreadedExecutor
 from rclpy.qos import DurabilityPolicy, QoSProfile
 
 from action_msgs.msg import GoalStatus  # noqa: I100 -- ROS messages after rclpy
 from nav_msgs.msg import Odometry
-from system_client import segment_errors
+from system_client import RosClient, segment_errors
 from tf2_msgs.msg import TFMessage
 from vibrobot_interfaces.action import FollowPath
 from vibrobot_interfaces.msg import PathSegment
@@ -53,15 +50,11 @@ ROBOT_TOPICS = ('odom', 'joint_states', 'leg_forces', 'leg_forces/markers', 'boa
                 'board/program', 'board/motor_command', 'robot_description')
 
 
-class WorldClient:
+class WorldClient(RosClient):
     """FollowPath clients, odom and /tf for every platform, on one test node."""
 
     def __init__(self):
-        self.context = rclpy.Context()
-        rclpy.init(context=self.context)
-        self.node = rclpy.create_node('world_test_client', context=self.context)
-        self.executor = SingleThreadedExecutor(context=self.context)
-        self.executor.add_node(self.node)
+        super().__init__('world_test_client')
         self.actions = {n: ActionClient(self.node, FollowPath, f'/{n}/follow_path')
                         for n in NAMES}
         self.poses = {n: [] for n in NAMES}
@@ -80,19 +73,6 @@ class WorldClient:
     def pose(self, name):
         p = self.poses[name][-1].pose.pose
         return p.position.x, p.position.y, yaw_of(p.orientation)
-
-    def spin_until(self, predicate, timeout):
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            if predicate():
-                return True
-            self.executor.spin_once(timeout_sec=0.02)
-        return predicate()
-
-    def close(self):
-        self.executor.shutdown()
-        self.node.destroy_node()
-        rclpy.try_shutdown(context=self.context)
 
 
 @pytest.fixture(scope='module')

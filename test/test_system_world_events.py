@@ -20,15 +20,12 @@ import math
 import os
 import subprocess
 import sys
-import time
 
 import pytest
-import rclpy
-from rclpy.executors import SingleThreadedExecutor
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus  # noqa: I100
 from nav_msgs.msg import Odometry
-from system_client import stop_process
+from system_client import RosClient, stop_process
 from vibrobot_interfaces.msg import BoardStatus
 from vibrobot_interfaces.srv import Reset
 
@@ -56,15 +53,11 @@ workspace: {{x: [-0.1, {EDGE!r}], y: [-0.1, 0.1]}}
 """
 
 
-class EventClient:
+class EventClient(RosClient):
     """Board programs out; board/status, odom and /diagnostics of every platform in."""
 
     def __init__(self):
-        self.context = rclpy.Context()
-        rclpy.init(context=self.context)
-        self.node = rclpy.create_node('world_events_client', context=self.context)
-        self.executor = SingleThreadedExecutor(context=self.context)
-        self.executor.add_node(self.node)
+        super().__init__('world_events_client')
         self.status = {n: [] for n in ('r1', 'r2', 'r3')}
         self.odom = {n: [] for n in ('r1', 'r2', 'r3')}
         self.programs = {}
@@ -81,12 +74,7 @@ class EventClient:
                                       DEFAULT_QOS)
 
     def spin_until(self, predicate, timeout=TIMEOUT):
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            if predicate():
-                return True
-            self.executor.spin_once(timeout_sec=0.02)
-        return predicate()
+        return super().spin_until(predicate, timeout)
 
     def faults(self, name):
         return [m for m in self.status[name] if m.event == BoardStatus.EVENT_FAULT]
@@ -98,11 +86,6 @@ class EventClient:
                 if s.name == status_name:
                     return s.level, s.message, {kv.key: kv.value for kv in s.values}
         return None
-
-    def close(self):
-        self.executor.shutdown()
-        self.node.destroy_node()
-        rclpy.try_shutdown(context=self.context)
 
 
 def _pose(msg):
