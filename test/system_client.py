@@ -14,17 +14,50 @@ import time
 import numpy as np
 import rclpy
 from rclpy.executors import SingleThreadedExecutor
+from rclpy.qos import QoSProfile, ReliabilityPolicy
 
 from nav_msgs.msg import Odometry  # noqa: I100 -- ROS messages after rclpy
 
 from vibrobot_ros.nodes.common import DEFAULT_QOS
+from vibrobot_ros.planning import pose_error
+from vibrobot_ros.planning.planner import compose
 
 COMMAND_PERIOD = 0.05    # s, wall
+#: Subscribe the sensor streams (joint_states, leg_forces, markers: best effort) with this:
+#: a reliable subscription does not match them.  Keep last 10, as DEFAULT_QOS: a client
+#: that spins late gets the newest samples, not a backlog of stale ones.
+SENSOR_LISTEN_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT)
 
 
 def stamp_s(t):
     """Return a builtin_interfaces/Time as float seconds."""
     return t.sec + 1e-9 * t.nanosec
+
+
+class RosClient:
+    """A test-side node in a context of its own, spun by one executor."""
+
+    def __init__(self, name):
+        self.context = rclpy.context.Context()
+        rclpy.init(context=self.context)
+        self.node = rclpy.create_node(name, context=self.context)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+
+    def spin_until(self, predicate, timeout):
+        """Spin until ``predicate()`` or ``timeout`` s of wall time; return predicate()."""
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            if predicate():
+                return True
+            self.executor.spin_once(timeout_sec=0.02)
+        return predicate()
+
+    def close(self):
+        """Shut the client's node and context down."""
+        self.executor.shutdown()
+        self.node.destroy_node()
+        rclpy.try_shutdown(context=self.context)
 
 
 class SystemClient:
@@ -94,3 +127,16 @@ def stop_process(proc, timeout=10.0):
             proc.kill()
             proc.wait()
     return proc.returncode
+
+
+def segment_errors(plan, result, start=(0.0, 0.0, 0.0)):
+    """(error, limit) per segment: from the pose at rest where it began, max(1 step, 1 %)."""
+    out = []
+    pose = start
+    for k, sp in enumerate(plan.segments):
+        end = (result.segment_x[k], result.segment_y[k], result.segment_psi[k])
+        error = pose_error(sp.segment.kind, end, compose(pose, sp.target))
+        size = sp.segment.distance or abs(sp.segment.angle)
+        out.append((error, max(sp.step_size, 0.01 * size)))
+        pose = end
+    return out

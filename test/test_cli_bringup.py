@@ -5,7 +5,9 @@ Started as a user would, on this module's ROS_DOMAIN_ID: with ``--backend sim``
 the simulator, driver and planner come up (the planner's /follow_path action and
 the simulator's /odom are on the graph); with ``--backend hardware`` the bridge
 takes the simulator's place on a board emulator's pty; SIGINT stops every node
-with status 0; a missing ``--port`` is refused.
+with status 0; a missing ``--port`` is refused; so is a bad ``--world`` file or
+``--world`` with the hardware backend, before anything starts (the world bringup itself:
+test_system_world_bringup.py).
 """
 
 import os
@@ -19,6 +21,7 @@ import rclpy
 from rclpy.action import ActionClient
 
 from sensor_msgs.msg import JointState  # noqa: I100 -- ROS messages after rclpy
+from system_client import SENSOR_LISTEN_QOS
 from vibrobot_interfaces.action import FollowPath
 from vibrobot_ros.cli import main
 
@@ -31,7 +34,7 @@ def _wait_graph(nodes, topic, timeout=60.0):
     rclpy.init(context=context)
     node = rclpy.create_node('bringup_test_client', context=context)
     got = []
-    node.create_subscription(JointState, topic, got.append, 10)
+    node.create_subscription(JointState, topic, got.append, SENSOR_LISTEN_QOS)
     action = ActionClient(node, FollowPath, '/follow_path')
     executor = rclpy.executors.SingleThreadedExecutor(context=context)
     executor.add_node(node)
@@ -109,3 +112,16 @@ def test_bringup_hardware_needs_a_port(capsys, tmp_path):
 @pytest.mark.parametrize('backend', ['moon'])
 def test_bringup_unknown_backend_is_refused(capsys, backend):
     assert 'invalid choice' in _refused(capsys, '--backend', backend)
+
+
+@pytest.mark.parametrize('extra,words', [
+    (['--backend', 'hardware', '--port', '/dev/null'], '--world needs --backend sim'),
+    (['--backend', 'sim'], "unknown key(s) 'robots'"),
+])
+def test_bringup_world_is_checked_before_anything_starts(capsys, tmp_path, extra, words):
+    world = tmp_path / 'world.yaml'
+    world.write_text('robots: []\n' if '--port' not in extra else
+                     'platforms:\n  - {name: r1, pose: [0, 0, 0]}\n')
+    assert words in _refused(capsys, *extra, '--world', str(world), '--log-dir',
+                             str(tmp_path / 'logs'))
+    assert not (tmp_path / 'logs').exists()

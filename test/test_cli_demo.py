@@ -286,7 +286,7 @@ def test_demo_names_a_node_that_dies_and_stops_the_others(ros_env, tmp_path):
     assert not _processes_of(out)
 
 
-@pytest.mark.parametrize('case', ['non-empty', 'domain', 'timeout', 'long-path'])
+@pytest.mark.parametrize('case', ['non-empty', 'domain', 'timeout', 'long-path', 'world'])
 def test_demo_refuses_bad_input_before_starting_anything(tmp_path, case, capsys):
     out = tmp_path / 'out'
     args = ['--path', SHORT_PATH]
@@ -298,6 +298,11 @@ def test_demo_refuses_bad_input_before_starting_anything(tmp_path, case, capsys)
         args += ['--domain-id', '240']
     elif case == 'timeout':
         args += ['--timeout', '-1']
+    elif case == 'world':          # two bases on top of each other
+        world = tmp_path / 'world.yaml'
+        world.write_text('platforms:\n  - {name: r1, pose: [0, 0, 0]}\n'
+                         '  - {name: r2, pose: [0.01, 0, 0]}\n')
+        args += ['--world', str(world)]
     else:
         path = tmp_path / 'km.yaml'
         path.write_text('segments:\n  - kind: translate\n    distance: 1000.0\n')
@@ -308,8 +313,10 @@ def test_demo_refuses_bad_input_before_starting_anything(tmp_path, case, capsys)
     assert status == 2, captured.out[-2000:] + captured.err[-2000:]
     (line,) = captured.err.strip().splitlines()
     needle = {'non-empty': 'not empty', 'domain': '0-232', 'timeout': '--timeout',
-              'long-path': '--max-path-length'}[case]
+              'long-path': '--max-path-length', 'world': "'r1' and 'r2' overlap"}[case]
     assert needle in line
+    if case == 'world':
+        assert not out.exists()
     if case == 'non-empty':        # untouched
         assert sorted(os.listdir(out)) == ['logs', 'summary.json']
         assert (out / 'summary.json').read_text() == 'mine' and not os.listdir(out / 'logs')

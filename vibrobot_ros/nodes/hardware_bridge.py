@@ -28,7 +28,7 @@ which one runs:
   FAULT) when the link fails, repeated while the bridge reconnects.
 - publishes ``joint_states`` (``motor_d/e/f``: angle [rad, unwrapped], speed
   [rad/s], torque [N m]; stamped with the time the board sampled them, on the
-  node's clock) for every STATE report: sensed, or the Eq. 11 estimate for a
+  node's clock; sensor data: best effort, keep last 5) for every STATE report: sensed, or the Eq. 11 estimate for a
   board that senses nothing (``speed_source``).
 - republishes an external pose sensor (``pose_topic``, default
   ``pose_sensor/pose``, geometry_msgs/PoseStamped -- the twist is then the
@@ -66,7 +66,7 @@ from .board_messages import decode_program, program_from_msg, status_to_msg
 from .common import (
     check_board_update, check_motor_command, check_platform_update, declare_board_parameters,
     declare_platform_parameters, DEFAULT_QOS, double_descriptor, InputGuard, MOTOR_NAMES,
-    run_until_signal, seconds_of, STATUS_QOS, yaw_of,
+    run_until_signal, seconds_of, SENSOR_QOS, STATUS_QOS, yaw_of,
 )
 from .viz_messages import DESCRIPTION_QOS
 from ..description import robot_description
@@ -102,7 +102,7 @@ class HardwareBridgeNode(Node):
         self._prev_pose = None
 
         self._status_pub = self.create_publisher(BoardStatus, 'board/status', STATUS_QOS)
-        self._joint_pub = self.create_publisher(JointState, 'joint_states', DEFAULT_QOS)
+        self._joint_pub = self.create_publisher(JointState, 'joint_states', SENSOR_QOS)
         self._odom_pub = self.create_publisher(Odometry, 'odom', DEFAULT_QOS)
         self._tf_pub = self.create_publisher(TFMessage, '/tf', DEFAULT_QOS)
         self._diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', DEFAULT_QOS)
