@@ -28,8 +28,9 @@ which one runs:
   FAULT) when the link fails, repeated while the bridge reconnects.
 - publishes ``joint_states`` (``motor_d/e/f``: angle [rad, unwrapped], speed
   [rad/s], torque [N m]; stamped with the time the board sampled them, on the
-  node's clock; sensor data: best effort, keep last 5) for every STATE report: sensed, or the Eq. 11 estimate for a
-  board that senses nothing (``speed_source``).
+  node's clock; sensor data: best effort, keep last 5) for every STATE report:
+  sensed, or the Eq. 11 estimate for a board that senses nothing
+  (``speed_source``).
 - republishes an external pose sensor (``pose_topic``, default
   ``pose_sensor/pose``, geometry_msgs/PoseStamped -- the twist is then the
   finite difference of successive poses, in base_link -- or, with
