@@ -3,10 +3,10 @@ System test: ``vibrobot record`` keeps every message of the simulator with both 
 
 The simulator runs at its default rates (odom, joint_states, /tf, leg_forces
 and /clock at 50 Hz, board/status at 10 Hz and on events, /diagnostics at 1 Hz
-with the messages it published per topic) and ``vibrobot record --duration 10``
+with the messages it published per topic) and ``vibrobot record --duration 20``
 records every topic while two busy-loop processes hold both cores, as on a
 user's loaded machine (started once the simulator publishes, so that they load
-the recording, not the start-up of the simulator).  One 10 s recording, judged
+the recording, not the start-up of the simulator).  One 20 s recording, judged
 against what the simulator says it published (its /diagnostics, recorded in
 the bag itself): at least 99.9 % of each topic kept between its first and last
 report in the bag, the recorder's count of lost messages equal to what is
@@ -29,7 +29,7 @@ from vibrobot_ros.recording import reader
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 BIN = os.path.dirname(sys.executable)
 CONFIG = os.path.join(ROOT, 'config', 'platform.yaml')
-DURATION_S = 10.0   # s: 500 messages of each 50 Hz topic, so 99.9 % kept = every one
+DURATION_S = 20.0   # s: issue 16's figure (1000 messages of each 50 Hz topic)
 TIMEOUT = 150.0      # s: start-up of the processes with both cores busy
 SIM_DIAG = 'simulator: simulation'
 # the simulator's topics as /diagnostics names them, and how to read a stamp [s]
