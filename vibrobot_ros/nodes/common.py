@@ -34,7 +34,7 @@ from rclpy.signals import SignalHandlerOptions
 from ..params import load_params, PARAMETER_SCHEMA, params_from_mapping
 
 __all__ = [
-    'DEFAULT_QOS', 'MOTOR_NAMES', 'SENSOR_QOS', 'STATUS_QOS', 'RANGE_HIGH_FINITE',
+    'DEFAULT_QOS', 'MOTOR_NAMES', 'SENSOR_QOS', 'STATUS_QOS', 'STREAM_QOS', 'RANGE_HIGH_FINITE',
     'check_platform_update',
     'board_config_from_node', 'check_board_update', 'check_motor_command',
     'decode_message', 'decode_motor_command', 'declare_board_parameters', 'InputGuard',
@@ -60,6 +60,14 @@ DEFAULT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
 #: than the next one; a reliable subscriber does not hear it (subscribe best effort).
 SENSOR_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=5,
                         reliability=ReliabilityPolicy.BEST_EFFORT,
+                        durability=DurabilityPolicy.VOLATILE)
+#: QoS of the reliable streams published at up to the simulator's 1 kHz (odom, /tf,
+#: /clock): keep last 100, so that a reliable reader (a recorder) may fall 0.1 s behind
+#: at 1 kHz before the writer overwrites a sample it has not delivered (keep last 10 lost
+#: hundreds of /odom messages when the other cores were busy).  Subscribers need no depth
+#: of their own to match.
+STREAM_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
+                        reliability=ReliabilityPolicy.RELIABLE,
                         durability=DurabilityPolicy.VOLATILE)
 #: QoS of board/status: every event must reach the host (keep last 100).
 STATUS_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,

@@ -82,7 +82,7 @@ from vibrobot_interfaces.srv import Reset
 from .common import (
     check_board_update, check_platform_update, declare_board_parameters,
     declare_platform_parameters, DEFAULT_QOS, double_descriptor, run_until_signal,
-    stamp_from_seconds,
+    stamp_from_seconds, STREAM_QOS,
 )
 from .simulator_platform import PlatformTopics, STATE_CODES
 from .viz_messages import DESCRIPTION_QOS
@@ -155,9 +155,9 @@ class SimulatorNode(Node):
         self._events = []                  # the newest WorldEvents
         self._logged_state = None
 
-        self._tf_pub = self.create_publisher(TFMessage, '/tf', DEFAULT_QOS)
+        self._tf_pub = self.create_publisher(TFMessage, '/tf', STREAM_QOS)
         self._diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', DEFAULT_QOS)
-        self._clock_pub = (self.create_publisher(Clock, '/clock', DEFAULT_QOS)
+        self._clock_pub = (self.create_publisher(Clock, '/clock', STREAM_QOS)
                            if get('publish_clock') else None)
         if self._world is None:
             self._reset_srvs = [self.create_service(

@@ -23,7 +23,7 @@ from visualization_msgs.msg import MarkerArray
 
 from .board_messages import decode_program, program_from_msg, status_to_msg
 from .common import (check_motor_command, DEFAULT_QOS, MOTOR_NAMES, SENSOR_QOS,
-                     stamp_from_seconds, STATUS_QOS)
+                     stamp_from_seconds, STATUS_QOS, STREAM_QOS)
 from .viz_messages import DESCRIPTION_QOS, leg_force_markers
 from ..analysis.critical_speeds import omega_sl
 from ..board.status import BoardStatus as BoardReport
@@ -74,7 +74,7 @@ class PlatformTopics:
         self._tip_logged = False
         self.logged_failure = ''    # the core's failure, once logged
         ns = self.ns
-        self._odom_pub = node.create_publisher(Odometry, ns + 'odom', DEFAULT_QOS)
+        self._odom_pub = node.create_publisher(Odometry, ns + 'odom', STREAM_QOS)
         self._joint_pub = node.create_publisher(JointState, ns + 'joint_states', SENSOR_QOS)
         self._legs_pub = node.create_publisher(LegForces, ns + 'leg_forces', SENSOR_QOS)
         self._status_pub = node.create_publisher(BoardStatus, ns + 'board/status', STATUS_QOS)
