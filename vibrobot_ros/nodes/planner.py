@@ -79,6 +79,8 @@ PLANNER_SPEED_MARGIN = 0.04
 STATUS_TIMEOUT_S = 5.0
 #: After PROGRAM_DONE, wait at most this long [s, wall clock] for a pose at rest.
 REST_TIMEOUT_S = 3.0
+#: Wall time a goal waits for the driver's load_program service to be discovered [s].
+LOAD_PROGRAM_WAIT_S = 15.0
 _KINDS = {PathSegment.TRANSLATE: 'translate', PathSegment.ROTATE: 'rotate'}
 _SETTINGS = ('speed_margin', 'goal_tolerance_m', 'goal_tolerance_rad', 'direction_tolerance',
              'path_tolerance', 'max_path_length_m')
@@ -343,7 +345,9 @@ class PlannerNode(Node):
 
     def _send(self, program_msg):
         """Give the driver a program; return the service future (None: no driver)."""
-        if not self._load.wait_for_service(timeout_sec=5.0):
+        # 15 s: a goal sent as the suite comes up can arrive before discovery has found
+        # the driver's service; on a machine with both cores busy that took over 5 s
+        if not self._load.wait_for_service(timeout_sec=LOAD_PROGRAM_WAIT_S):
             self.get_logger().error("no driver: service 'load_program' not available")
             return None
         return self._load.call_async(LoadProgram.Request(program=program_msg))
