@@ -43,29 +43,37 @@ force (every 0.2 s, for the driver's wall-clock watchdog, while odom is
 fresh) and publish ``/diagnostics`` (1 Hz).
 
 Precedence with ``follow_path``: a goal in progress takes precedence.  While
-``board/status`` shows a program this node did not send (a goal's, a
-``cmd_step``'s), ``cmd_vel`` is ignored with a throttled warning; a goal that
-starts while ``cmd_vel`` drives replaces the motion on the board (its program
-aborts the block), and this node lets go at once, without a stop, until the
-board is idle again.  The node learns of a goal from the board's report that
-its program was accepted: a cmd_vel in the milliseconds before that report
-arrives can still replace the goal's program (the goal then fails, saying
-so); an explicit arbitration (the planner telling this node) would close that.
+the planner's action status (``follow_path/_action/status``, what every action
+client reads) shows a goal accepted, executing or canceling, or
+``board/status`` shows a program this node did not send (a ``cmd_step``'s),
+``cmd_vel`` is ignored with a throttled warning.  A goal that is accepted while
+``cmd_vel`` drives replaces the motion on the board (its program aborts the
+block): this node lets go at once, without a stop, until the goal has ended
+and the board is idle again.  The goal's status comes before its program
+reaches the board (the planner plans first), and this node takes goal and
+board news before any cmd_vel that arrived with them: only a cmd_vel that
+reaches this node before the goal's status does can still replace the goal's
+program (the goal then fails, saying so).  A planner that is gone (no
+publisher of the status) holds nothing.
 
 Interfaces (relative names): subscribes ``cmd_vel`` (geometry_msgs/Twist),
-``odom`` (nav_msgs/Odometry), ``board/status``; publishes ``motor_command``
-(to the driver) and ``/diagnostics``; calls the driver's ``load_program``.
+``odom`` (nav_msgs/Odometry), ``board/status``, ``follow_path/_action/status``;
+publishes ``motor_command`` (to the driver) and ``/diagnostics``; calls the
+driver's ``load_program``.
 """
 
 import random
 import time
 
+from action_msgs.msg import GoalStatus, GoalStatusArray
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Twist
 from nav_msgs.msg import Odometry
 from rcl_interfaces.msg import ParameterDescriptor, ParameterType, SetParametersResult
 from rclpy.node import Node
-from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.qos import (
+    HistoryPolicy, qos_profile_action_status_default, QoSProfile, ReliabilityPolicy,
+)
 from vibrobot_interfaces.msg import BoardStatus, MotorCommand, StepProgram
 from vibrobot_interfaces.srv import LoadProgram
 
@@ -86,6 +94,9 @@ VELOCITY_SPEED_MARGIN = 0.04
 KEEP_ALIVE_S = 0.2            # wall: re-send the speed setpoint in force this often ...
 ODOM_FRESH_S = 1.0            # ... while odom came within this long
 HANDSHAKE_S = 0.5             # wall: longest wait for the board to leave a speed command
+_GOAL_STATUS = 'follow_path/_action/status'
+_ACTIVE_GOAL = (GoalStatus.STATUS_ACCEPTED, GoalStatus.STATUS_EXECUTING,
+                GoalStatus.STATUS_CANCELING)
 _SETTINGS = ('speed_margin', 'window_s', 'cmd_vel_timeout_s', 'control_period_s',
              'gap_time_constant_s', 'direction_tolerance', 'close_loop')
 
@@ -102,6 +113,7 @@ class VelocityNode(Node):
         self._program_id = random.randrange(1, 2 ** 31)
         self._mine = set()           # ids of the programs this node sent
         self._foreign = False        # the board runs a program this node did not send
+        self._goal_active = False    # the planner has a follow_path goal in progress
         self._board_state = None
         self._program_live = False   # one of this node's programs may be on the board
         self._speed_live = False     # a speed command of this node may be on the board
@@ -113,11 +125,15 @@ class VelocityNode(Node):
         self._command_pub = self.create_publisher(MotorCommand, 'motor_command', DEFAULT_QOS)
         self._diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', DEFAULT_QOS)
         self._load = self.create_client(LoadProgram, 'load_program')
+        # who holds the board, before cmd_vel: the executor takes ready subscriptions in the
+        # order they were made, so a goal's news is handled before a cmd_vel that came with it
+        self.create_subscription(GoalStatusArray, _GOAL_STATUS,
+                                 self.goal_status_callback, qos_profile_action_status_default)
+        self.create_subscription(BoardStatus, 'board/status', self.board_status_callback, 100)
         self.create_subscription(Twist, 'cmd_vel', self.cmd_vel_callback, DEFAULT_QOS)
         # keep last 1: a node that fell behind takes the newest pose, not a backlog
         self.create_subscription(Odometry, 'odom', self.odom_callback, QoSProfile(
             history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE))
-        self.create_subscription(BoardStatus, 'board/status', self.board_status_callback, 100)
         self.create_timer(KEEP_ALIVE_S, self._keep_alive)
         self.create_timer(1.0, self._publish_diagnostics)
         self.add_on_set_parameters_callback(self._on_set_parameters)
@@ -190,7 +206,9 @@ class VelocityNode(Node):
     # -- inputs ------------------------------------------------------------------------
     def cmd_vel_callback(self, msg):
         """Turn a twist into a motion of the board (or refuse it with the reason)."""
-        if self._foreign:
+        if self._goal_active and not self.count_publishers(_GOAL_STATUS):
+            self._goal_active = False          # the planner is gone with its goal
+        if self._foreign or self._goal_active:
             self._refuse('a follow_path goal (or cmd_step) runs on the board and takes '
                          'precedence; cmd_vel ignored until it ends')
             return
@@ -219,19 +237,29 @@ class VelocityNode(Node):
         busy = report.state in (ST_SYNC, ST_RUN, ST_COAST)
         foreign = report.program_id != 0 and report.program_id not in self._mine and busy
         if foreign and not self._foreign:
-            if self._controller.mode != 'idle':
-                self.get_logger().warning(
-                    f'program {report.program_id} (a follow_path goal or cmd_step) took the '
-                    'board over: cmd_vel stands down until it ends')
-            self._controller.yield_motion()
-            self._speed_live = self._program_live = self._speed_stopping = False
-            self._pending = None
+            self._stand_down(f'program {report.program_id} (a follow_path goal or cmd_step) '
+                             'took the board over')
         self._foreign = foreign
         if (self._speed_stopping and report.program_id == 0
                 and (report.event == EV_STOPPED or report.state in (ST_IDLE, ST_COAST))):
             self._speed_stopping = False
             if self._pending is not None:
                 self._send_program(self._pending[0])
+
+    def goal_status_callback(self, msg):
+        """Stand down while the planner has a follow_path goal in progress."""
+        active = any(g.status in _ACTIVE_GOAL for g in msg.status_list)
+        if active and not self._goal_active:
+            self._stand_down('a follow_path goal was accepted')
+        self._goal_active = active
+
+    def _stand_down(self, why):
+        """Let go of the board without a stop: a goal's program replaces the motion."""
+        if self._controller.mode != 'idle':
+            self.get_logger().warning(f'{why}: cmd_vel stands down until it ends')
+        self._controller.yield_motion()
+        self._speed_live = self._program_live = self._speed_stopping = False
+        self._pending = None
 
     # -- outputs -------------------------------------------------------------------------
     def _apply(self, actions):
@@ -326,7 +354,8 @@ class VelocityNode(Node):
             KeyValue(key='window_s', value=f'{c.window:g}'),
             KeyValue(key='lateral_error_bound_m', value=f'{c.lateral_bound():.3g}'),
             KeyValue(key='limit', value=c.limit or 'none'),
-            KeyValue(key='follow_path_active', value=str(self._foreign).lower()),
+            KeyValue(key='follow_path_active',
+                     value=str(self._foreign or self._goal_active).lower()),
         ]
         msg = DiagnosticArray(status=[DiagnosticStatus(
             level=level, name=f'{self.get_name()}: cmd_vel', message=text,
