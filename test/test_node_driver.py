@@ -397,6 +397,21 @@ def test_a_valid_program_is_accepted_and_forwarded_unchanged(make):
     assert h.node._refused == 0
 
 
+def test_a_repeated_request_is_answered_but_not_sent_again(make):
+    # a client's retry after a lost answer: the board would restart the program
+    h = make()
+    first = program(21, block((-W, 0.0, W), 40, 1.25, 1))
+    assert h.load(first).accepted
+    again = h.load(first)
+    assert again.accepted and 'already sent' in again.message, again.message
+    other = program(22, block((W_ROT, W_ROT, W_ROT), 20, 0.0, 2))
+    assert h.load(other).accepted
+    assert h.load(first).accepted            # not the last one: a program of its own again
+    assert h.spin_until(lambda: len(h.programs) == 3)
+    h.spin_for(0.2)
+    assert [f[3] for f in h.program_fields()] == [21, 22, 21]
+
+
 def test_an_empty_program_is_forwarded_as_a_stop(make):
     h = make()
     msg = program(8)

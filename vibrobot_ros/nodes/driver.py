@@ -23,7 +23,9 @@ gate in front of it, the same for both:
 - service ``load_program`` (vibrobot_interfaces/LoadProgram): a step program
   (blocks the board runs with no host in the loop), checked the same way per
   block; accepted ones go out on ``board/program``.  An empty program stops
-  the board.
+  the board.  A request that repeats the program id just forwarded (not an
+  ``append``) is answered as accepted and not sent again: it is a client's
+  retry after an answer that did not come, and the board would restart it.
 - subscribes ``board/status`` (vibrobot_interfaces/BoardStatus) and publishes
   ``/diagnostics`` (``<node name>: motor board``) at 1 Hz and at once on a
   fault or a refusal.
@@ -70,6 +72,7 @@ class DriverNode(Node):
         self._last_command = None     # ROS time of the last forwarded nonzero motor_command
         self._status = None           # newest BoardStatus
         self._refused = 0
+        self._last_program_id = None   # of the last program forwarded (not appended)
         self._last_refusal = ''
 
         self._command_pub = self.create_publisher(MotorCommand, 'board/motor_command',
@@ -152,7 +155,13 @@ class DriverNode(Node):
             self._refuse('load_program', reason)
             response.accepted, response.message = False, reason
             return response
+        if not append and program.program_id == self._last_program_id:
+            response.accepted = True
+            response.message = (f'program {program.program_id}: already sent to the board '
+                                '(a repeated request)')
+            return response
         self._program_pub.publish(request.program)
+        self._last_program_id = None if append else program.program_id
         response.accepted = True
         response.message = (f'program {program.program_id}: {len(program.blocks)} blocks, '
                             f'{program.revolutions} revolutions, sent to the board'

@@ -34,7 +34,12 @@ Interfaces (relative names):
   steps of ``step`` (body frame) along the matching primitive, as one block;
   other directions are refused with the reason; ``cycles`` 0 stops.
 - calls the driver's ``load_program`` (vibrobot_interfaces/srv/LoadProgram);
-  subscribes ``board/status`` (the board's progress) and ``odom``.
+  subscribes ``board/status`` (the board's progress) and ``odom``.  A request
+  that gets no answer within ``LOAD_ANSWER_S`` while the board does not report
+  the program is sent again (the driver answers a repeat without sending it
+  twice), ``LOAD_TRIES`` times in all; a driver that never answers, or a
+  board that does not report a program the driver took, ends the goal with
+  ``success: false`` and the reason, never a goal that waits forever.
 
 Parameters: the platform keys and ``board.<name>`` settings (the block model
 runs the same board as the simulator), ``motor_model`` (dc or ideal, as the
@@ -81,6 +86,14 @@ STATUS_TIMEOUT_S = 5.0
 REST_TIMEOUT_S = 3.0
 #: Wall time a goal waits for the driver's load_program service to be discovered [s].
 LOAD_PROGRAM_WAIT_S = 15.0
+#: A load_program request unanswered for this long [s, wall clock], with the board not
+#: reporting the program either, is sent again (a request lost while discovery of the
+#: client was still under way on a loaded host: the service showed ready, the request
+#: never reached the driver), at most LOAD_TRIES times in all; then the goal fails.
+LOAD_ANSWER_S = 5.0
+LOAD_TRIES = 3
+#: The driver took the program but the board has not reported it for this long [s, wall].
+BOARD_ACCEPT_S = 10.0
 _KINDS = {PathSegment.TRANSLATE: 'translate', PathSegment.ROTATE: 'rotate'}
 _SETTINGS = ('speed_margin', 'goal_tolerance_m', 'goal_tolerance_rad', 'direction_tolerance',
              'path_tolerance', 'max_path_length_m')
@@ -97,6 +110,11 @@ class _Job:
         self.ended = ''            # 'preempted' / 'cancelled' / a failure
         self.last_status_wall = time.monotonic()
         self.done_wall = None
+        self.request = None        # the LoadProgram request, its future, when it was sent
+        self.load_future = None
+        self.sent_wall = None
+        self.tries = 0
+        self.answer_wall = None    # when the driver answered (accepted)
 
 
 class PlannerNode(Node):
@@ -330,23 +348,35 @@ class PlannerNode(Node):
         self.get_logger().info(
             f'program {path.program.program_id}: {len(path.program.blocks)} blocks, '
             f'{path.revolutions} revolutions' + ''.join(f'; {n}' for n in path.notes))
-        future = self._send(program_to_msg(path.program))
-        if future is None:
+        program_msg = program_to_msg(path.program)
+        if not self._load.wait_for_service(timeout_sec=LOAD_PROGRAM_WAIT_S):
+            # 15 s: a goal sent as the suite comes up can arrive before discovery has found
+            # the driver's service; on a machine with both cores busy that took over 5 s
+            self.get_logger().error("no driver: service 'load_program' not available")
             self._job = None
             return None
-        future.add_done_callback(lambda f, job=job: self._loaded(job, f))
+        job.request = LoadProgram.Request(program=program_msg)
+        self._try_load(job)
         return job
+
+    def _try_load(self, job):
+        job.tries += 1
+        job.sent_wall = time.monotonic()
+        job.load_future = self._load.call_async(job.request)
+        job.load_future.add_done_callback(lambda f, job=job: self._loaded(job, f))
 
     def _loaded(self, job, future):
         response = future.result()
-        if response is not None and not response.accepted:
+        if response is None:
+            return
+        if not response.accepted:
             job.ended = f'the driver refused the program: {response.message}'
             self._end(job)
+        elif job.answer_wall is None:
+            job.answer_wall = time.monotonic()
 
     def _send(self, program_msg):
-        """Give the driver a program; return the service future (None: no driver)."""
-        # 15 s: a goal sent as the suite comes up can arrive before discovery has found
-        # the driver's service; on a machine with both cores busy that took over 5 s
+        """Give the driver a program (a stop); return the service future (None: no driver)."""
         if not self._load.wait_for_service(timeout_sec=LOAD_PROGRAM_WAIT_S):
             self.get_logger().error("no driver: service 'load_program' not available")
             return None
@@ -385,11 +415,35 @@ class PlannerNode(Node):
                     and now - self._idle_since > 2.0):
                 self._unlisten()
             return
-        if not job.tracker.finished and now - job.last_status_wall > STATUS_TIMEOUT_S:
+        if not job.tracker.accepted and not job.ended and self._load_lost(job, now):
+            self._end(job)
+        elif not job.tracker.finished and now - job.last_status_wall > STATUS_TIMEOUT_S:
             job.ended = f'no board/status for {STATUS_TIMEOUT_S:g} s: board or simulator gone'
             self._end(job)
         elif job.done_wall is not None and now - job.done_wall > REST_TIMEOUT_S:
             self._end(job)   # finished, but no pose at rest: the result says so
+
+    def _load_lost(self, job, now):
+        """Send a program the board has not reported again, or say the goal failed (True)."""
+        program_id = job.request.program.program_id
+        if job.answer_wall is not None:
+            if now - job.answer_wall > BOARD_ACCEPT_S:
+                job.ended = (f'the driver took program {program_id} but the board did not '
+                             f'report it within {BOARD_ACCEPT_S:g} s')
+                return True
+            return False
+        if now - job.sent_wall <= LOAD_ANSWER_S:
+            return False
+        if job.tries >= LOAD_TRIES:
+            job.ended = (f'the driver did not answer load_program for program {program_id} '
+                         f'({job.tries} tries, {LOAD_ANSWER_S:g} s each)')
+            return True
+        self.get_logger().warning(
+            f'no answer to load_program for program {program_id} in {LOAD_ANSWER_S:g} s '
+            f'and the board does not report it: sending it again (try {job.tries + 1} of '
+            f'{LOAD_TRIES})')
+        self._try_load(job)
+        return False
 
     def _feedback(self, job):
         tracker = job.tracker
