@@ -10,7 +10,9 @@ publishes ``board/status`` as the board would (the program it was given,
 accepted and at once done) and ``odom`` at rest, and sends a ``follow_path``
 goal.  The cases: a lost request is sent again and the goal runs; a driver
 that never answers, or a board that never reports the program, ends the goal
-aborted with the reason, never a goal that waits forever.
+aborted with the reason, never a goal that waits forever -- also under
+``use_sim_time`` with no /clock (a simulator gone): the guards run on the wall
+clock, not on a node clock that stands still.
 """
 
 import time
@@ -20,6 +22,7 @@ import rclpy
 from rclpy.action import ActionClient
 from rclpy.callback_groups import ReentrantCallbackGroup
 from rclpy.executors import SingleThreadedExecutor
+from rclpy.parameter import Parameter
 from rclpy.task import Future
 
 from action_msgs.msg import GoalStatus  # noqa: I100 -- ROS messages after rclpy
@@ -50,10 +53,11 @@ def report(t, event, program_id):
 class Harness:
     """The planner, a stand-in for driver and board, and an executor in a private context."""
 
-    def __init__(self, domain_id, answer, board_reports=True):
+    def __init__(self, domain_id, answer, board_reports=True, use_sim_time=False):
         self.context = rclpy.context.Context()
         rclpy.init(context=self.context, domain_id=domain_id)
-        self.node = PlannerNode(context=self.context)
+        self.node = PlannerNode(context=self.context, parameter_overrides=[
+            Parameter('use_sim_time', value=use_sim_time)])
         self.helper = rclpy.create_node('planner_test_helper', context=self.context)
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
@@ -163,3 +167,12 @@ def test_a_board_that_never_reports_the_program_aborts_the_goal(make):
     assert status == GoalStatus.STATUS_ABORTED and not result.success
     assert 'the board did not report it within 2 s' in result.message, result.message
     assert len(h.requests) == 1
+
+
+def test_the_guards_run_on_the_wall_clock_when_sim_time_stands_still(make):
+    # use_sim_time and no /clock at all: the node's clock stays at 0
+    h = make(answer=lambda n: False, use_sim_time=True)
+    status, result = h.follow()
+    assert status == GoalStatus.STATUS_ABORTED
+    assert 'did not answer load_program' in result.message, result.message
+    assert h.node.get_clock().now().nanoseconds == 0

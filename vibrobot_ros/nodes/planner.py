@@ -57,6 +57,7 @@ import time
 from nav_msgs.msg import Odometry
 from rcl_interfaces.msg import ParameterDescriptor, ParameterType, SetParametersResult
 from rclpy.action import ActionServer, CancelResponse, GoalResponse
+from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.task import Future
 from vibrobot_interfaces.action import FollowPath
@@ -144,7 +145,10 @@ class PlannerNode(Node):
             self, FollowPath, 'follow_path', execute_callback=self._execute,
             goal_callback=lambda goal: GoalResponse.ACCEPT,
             handle_accepted_callback=self._accepted, cancel_callback=self._cancel)
-        self._timer = self.create_timer(0.5, self._watch)
+        # the guards are wall-clock guards: on the steady clock, not the node's, which under
+        # use_sim_time stands still when /clock does (a simulator gone, a starved process)
+        self._wall = Clock(clock_type=ClockType.STEADY_TIME)
+        self._timer = self.create_timer(0.5, self._watch, clock=self._wall)
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.add_post_set_parameters_callback(self._post_set_parameters)
         self.get_logger().info('planner ready: follow_path, cmd_step')
@@ -227,7 +231,8 @@ class PlannerNode(Node):
 
     async def _sleep(self, seconds):
         done = Future()
-        timer = self.create_timer(seconds, lambda: done.done() or done.set_result(True))
+        timer = self.create_timer(seconds, lambda: done.done() or done.set_result(True),
+                                  clock=self._wall)
         await done
         self.destroy_timer(timer)
 
