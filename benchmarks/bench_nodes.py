@@ -143,7 +143,8 @@ def main():
         moving_rtf = [(s1 - s0) / (w1 - w0)]
         print('real_time_factor reached at 0 (as fast as possible), default publish rates:')
         print(f'  idle    {min(idle_rtf, default=math.nan):.1f} - '
-              f'{max(idle_rtf, default=math.nan):.1f}')
+              f'{max(idle_rtf, default=math.nan):.1f}  (at rest the ticks are paced at '
+              'idle_real_time_factor, default 1)')
         print(f'  moving  {moving_rtf[0]:.1f}  (a 3 mm translation, {s1 - s0:.1f} s of '
               f'board time in {w1 - w0:.1f} s)')
     finally:

@@ -92,6 +92,8 @@ def measure_node(n, seconds, domain_id):
         yaml.safe_dump(world, f)
     proc = subprocess.Popen([sys.executable, '-m', 'vibrobot_ros.nodes.simulator',
                              '--ros-args', '-p', 'real_time_factor:=0.0',
+                             # race at rest too: the figure is what the node can do
+                             '-p', 'idle_real_time_factor:=0.0',
                              '-p', f'world:={f.name}'],
                             env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     os.environ['ROS_DOMAIN_ID'] = str(domain_id)

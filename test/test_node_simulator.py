@@ -352,6 +352,24 @@ def test_a_program_runs_to_program_done_and_moves_the_platform_along_x(make):
     assert h.joints[-1].velocity.tolist() == [0.0, 0.0, 0.0]
 
 
+def test_at_rtf_0_a_platform_at_rest_is_paced_at_the_idle_factor(make):
+    # real_time_factor 0 races while anything moves; at rest (nothing commanded) the ticks
+    # go at idle_real_time_factor 1: an upper bound, which a loaded host cannot break
+    h = make()
+    h.wait_sim_time(0.1)
+    sim0, wall0 = h.sim_time(), time.monotonic()
+    h.spin_until(lambda: False, timeout=1.0)
+    sim1, wall1 = h.sim_time(), time.monotonic()
+    assert sim1 - sim0 <= 1.5 * (wall1 - wall0) + 0.1, (sim1 - sim0, wall1 - wall0)
+    # a program races, and the platform ends where the ROS-free simulation puts it
+    n = len(h.statuses)
+    h.program_pub.publish(program_msg(4, block_msg((-W, 0.0, W), 80, 0.0, 1)))
+    done = h.wait_event(BoardStatus.EVENT_PROGRAM_DONE, n)
+    assert h.spin_until(lambda: stamp(h.odom[-1]) > stamp(done) and h.at_rest())
+    expected = offline_pose(Program((Block((-W, 0.0, W), 80, 0.0, 1),), 4))
+    assert h.odom[-1].pose.pose.position.x == pytest.approx(expected[0], rel=1e-6)
+
+
 def test_odom_tf_leg_forces_frames_and_rep103_units(make):
     # A rotation with every motor counterclockwise (+z) turns the platform counterclockwise:
     # yaw grows and twist.angular.z > 0 (REP-103); /tf carries odom -> base_link as odom.

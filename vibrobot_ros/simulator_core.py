@@ -95,6 +95,20 @@ class SimulatorCore:
         return self._t_offset + self.bs.t
 
     @property
+    def quiescent(self):
+        """
+        True while nothing moves: the board idle, every motor and the platform at rest.
+
+        Or the platform lost (:attr:`failed`).  What the simulation does is the same
+        either way; the node paces such ticks instead of racing through them.
+        """
+        if self.failed:
+            return True
+        sim = self.bs.sim
+        return (not self.bs.board.busy and sim.state == 'stuck'
+                and float(np.max(np.abs(sim.motor_speeds))) < STOPPED_RAD_S)
+
+    @property
     def board(self):
         """The simulated :class:`~vibrobot_ros.board.firmware.MotorBoard` (host side)."""
         return self.bs.board

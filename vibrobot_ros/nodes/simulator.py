@@ -60,7 +60,12 @@ Topics (relative names; reliable, keep last 10, volatile unless said):
 Pacing: ``real_time_factor`` > 0 paces the publish ticks against the wall
 clock; every tick is integrated and published, and a host that cannot keep
 up makes the simulation fall behind the wall clock (``/diagnostics`` says by
-how much), never skip.  0 runs as fast as the CPU allows (tests and CI).
+how much), never skip.  0 runs as fast as the CPU allows (tests and CI) while
+anything moves; while nothing does (every board idle, every motor and platform
+at rest) the ticks are paced at ``idle_real_time_factor`` (default 1; 0: race
+always).  The ticks are the same either way, so is every result: it only
+spares the CPU that racing through seconds of a platform at rest would take
+from the other nodes (and their subscribers from the flood of messages).
 """
 
 import math
@@ -121,6 +126,7 @@ class SimulatorNode(Node):
         simulation.warm_up()   # numba kernels loaded before the loop starts
         self._lock = threading.Lock()
         self._rtf = get('real_time_factor')
+        self._idle_rtf = get('idle_real_time_factor')
         markers_period = self._period(get('markers_rate_hz'))
         window = get('odom_twist_window_s')
         rates = [get(name) for name in _RATE_NAMES]
@@ -223,6 +229,11 @@ class SimulatorNode(Node):
         self.declare_parameter('real_time_factor', 1.0, double_descriptor(
             'simulation seconds per wall-clock second [-]: 1 = wall-clock pacing, '
             '0 = as fast as possible', 0.0, 1000.0))
+        self.declare_parameter('idle_real_time_factor', 1.0, double_descriptor(
+            'with real_time_factor 0: while nothing moves (every board idle, every motor '
+            'and platform at rest) the ticks are paced at this factor instead of racing '
+            '(the same ticks, so the same results; the CPU is spared); 0 = race always',
+            0.0, 1000.0))
         self.declare_parameter('odom_twist_window_s', 0.5, double_descriptor(
             'the twist on odom is the mean velocity over this window of simulation time '
             '(0 while the platform is at rest); 0 = the instantaneous velocity [s] (read '
@@ -352,6 +363,9 @@ class SimulatorNode(Node):
             if 'real_time_factor' in names:
                 self._rtf = names['real_time_factor']
                 self._restart = True
+            if 'idle_real_time_factor' in names:
+                self._idle_rtf = names['idle_real_time_factor']
+                self._restart = True
             if 'failed_motors' in names:
                 self._apply_failed_motors(names['failed_motors'])
                 self.get_logger().warning(
@@ -425,6 +439,9 @@ class SimulatorNode(Node):
 
     def _run(self):
         pacer = RealTimePacer(self._rtf, self._period_s)
+        idle_pacer = RealTimePacer(self._idle_rtf, self._period_s)
+        idle = False            # ticks paced by idle_pacer (rtf 0, nothing moves)
+        quiet = False           # nothing moved in the last tick
         report_wall = time.perf_counter()
         report_sim = self.sim_time
         rtf_achieved = math.nan
@@ -434,8 +451,10 @@ class SimulatorNode(Node):
                 if self._restart:
                     self._restart = False
                     pacer.restart(now, self._rtf, self._period_s)
+                    idle = False
                 paused, failed = self._paused, self._failed()
                 t = self._t
+                pace_idle = quiet and self._rtf == 0.0 and self._idle_rtf > 0.0
             if now - report_wall >= REPORT_PERIOD_S:
                 if not paused:
                     rtf_achieved = (t - report_sim) / (now - report_wall)
@@ -444,7 +463,10 @@ class SimulatorNode(Node):
             if paused or failed:
                 self._stop.wait(0.02)
                 continue
-            wait = pacer.wait(now)
+            if pace_idle and not idle:
+                idle_pacer.restart(now, self._idle_rtf, self._period_s)
+            idle = pace_idle
+            wait = idle_pacer.wait(now) if idle else pacer.wait(now)
             if wait > 0.0:
                 self._stop.wait(wait)
                 continue
@@ -454,12 +476,14 @@ class SimulatorNode(Node):
                         continue
                     snaps, events = self._step()
                     t = self._t
+                    quiet = all(p.core.quiescent for p in self._platforms.values())
             except Exception as exc:  # noqa: BLE001 -- keep the node up, say why
                 for p in self._platforms.values():
                     p.core.failed = f'internal error: {exc!r}'
                 self.get_logger().error(f'simulation step failed: {traceback.format_exc()}')
                 continue
             pacer.ticked()
+            idle_pacer.ticked()
             for p in self._platforms.values():
                 if p.core.failed and p.core.failed != p.logged_failure:
                     p.logged_failure = p.core.failed
