@@ -26,6 +26,7 @@ from rclpy.serialization import serialize_message
 from sensor_msgs.msg import JointState
 from vibrobot_interfaces.msg import LegForces
 
+from vibrobot_ros.cli import main
 from vibrobot_ros.plotting.recording import fold_by_phase, motion_blocks, plot_recording
 from vibrobot_ros.plotting.recording import zoom_window
 from vibrobot_ros.recording import reader
@@ -156,22 +157,25 @@ def test_plot_writes_the_figures_with_planned_path(bag, tmp_path):
     assert not said
 
 
-def test_plot_cli_exit_statuses(bag, tmp_path):
+def test_plot_cli_exit_statuses(bag, tmp_path, capsys, monkeypatch):
+    # as a user runs it, once: the console script's process, status 0, the four paths
     res = _vibrobot(str(bag), '-o', str(tmp_path / 'ok'))
     assert res.returncode == 0, res.stderr
     assert len(res.stdout.split()) == 4
+    # the refusals in process (the same main() the console script calls)
+    monkeypatch.chdir(tmp_path)
     # not a recording: a text file, a JSON summary, a folder without .mcap: 2, no folder
     (tmp_path / 'summary.json').write_text('{"segments": []}')
     (tmp_path / 'empty').mkdir()
     for target in (tmp_path / 'summary.json', tmp_path / 'empty'):
-        res = _vibrobot(str(target), cwd=tmp_path)
-        assert res.returncode == 2, res.stdout + res.stderr
-        assert 'not a recording' in res.stderr and 'Traceback' not in res.stderr
+        assert main(['plot', str(target)]) == 2
+        err = capsys.readouterr().err
+        assert 'not a recording' in err and 'Traceback' not in err
     assert sorted(os.listdir(tmp_path)) == ['empty', 'ok', 'summary.json']
     assert not os.listdir(tmp_path / 'empty')
     # a recording without the platform's topics: nothing plotted, 1, no folder
     with BagWriter(tmp_path / 'other') as other:
         other.add_topic('/chatter', 'std_msgs/msg/String', QOS)
-    res = _vibrobot(str(tmp_path / 'other'))
-    assert res.returncode == 1 and 'nothing plotted' in res.stderr
+    assert main(['plot', str(tmp_path / 'other')]) == 1
+    assert 'nothing plotted' in capsys.readouterr().err
     assert not (tmp_path / 'other' / 'plots').exists()
