@@ -2,6 +2,7 @@
 
 import fcntl
 import os
+import signal
 import sys
 import tempfile
 import zlib
@@ -11,6 +12,14 @@ import pytest
 # Every ROS process a test starts (in-process rclpy or a spawned node) discovers peers
 # on this machine only.  Forced, not defaulted: a developer's shell may say otherwise.
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+
+# A run started in the background by a shell without job control (`cmd &` in a script, some
+# CI runners) inherits SIGINT ignored, and so would every process a test starts: the nodes,
+# the demo and the study would then shrug off the Ctrl-C the tests send them.  A Python
+# handler here is reset to the default in every child (exec), which then handles SIGINT
+# as a user's terminal would deliver it.
+if signal.getsignal(signal.SIGINT) == signal.SIG_IGN:
+    signal.signal(signal.SIGINT, signal.default_int_handler)
 
 
 def _domain_ids():
