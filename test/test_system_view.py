@@ -1,13 +1,14 @@
 """
 ``vibrobot bringup --view``: a Foxglove client watches a goal; the goal's result is unchanged.
 
-Started as a user would (``vibrobot bringup --view --real-time-factor 0``, a free port
+Started as a user would (``vibrobot bringup --view``, real time, a free port
 of 127.0.0.1), a WebSocket client speaking the Foxglove protocol subscribes to
 ``/view/pose``, ``/view/scene`` and the relayed ``/odom`` while a ``follow_path`` goal
 runs; every update it receives carries, stamp for stamp, the pose a ROS subscriber of
 ``/odom`` got, and some of them arrive while the platform moves.  The same goal on a
-bringup without the view ends at the same final pose to the last bit (the simulation is
-deterministic and the relay never makes it wait).  A recording (``vibrobot record``, run
+bringup without the view, at real_time_factor 0, ends at the same final pose to the
+last bit (the simulation is deterministic whatever its pace, and the relay never makes it
+wait).  A recording (``vibrobot record``, run
 while the suite starts) holds every topic the Foxglove layout reads, the latched
 robot_description included.
 """
@@ -94,8 +95,8 @@ class GoalClient:
         rclpy.try_shutdown(context=self.context)
 
 
-def _start(ros_env, log_dir, *extra):
-    return subprocess.Popen([VIBROBOT, 'bringup', '--real-time-factor', '0', '--log-dir',
+def _start(ros_env, log_dir, rtf, *extra):
+    return subprocess.Popen([VIBROBOT, 'bringup', '--real-time-factor', rtf, '--log-dir',
                              str(log_dir), *extra], env=ros_env(), stdout=subprocess.PIPE,
                             stderr=subprocess.STDOUT, text=True)
 
@@ -137,7 +138,9 @@ def with_view(ros_env, tmp_path_factory):
     """
     port = _free_port()
     tmp = tmp_path_factory.mktemp('view')
-    proc = _start(ros_env, tmp / 'logs', '--view', '--view-port', str(port))
+    # real time, as a user watches: at 0 a fast host races through the 2.5 s of motion
+    # between two 30 Hz display ticks (a fresh-clone CI saw no update while it moved)
+    proc = _start(ros_env, tmp / 'logs', '1', '--view', '--view-port', str(port))
     recorder = _Recorder(ros_env, tmp / 'bag')
     client = GoalClient()
     watcher = None
@@ -230,7 +233,7 @@ def test_view_pose_and_scene_match_odom_while_the_goal_runs(with_view):
 
 def test_the_goal_ends_at_the_same_pose_without_the_view(with_view, ros_env, tmp_path):
     viewed = with_view[0]
-    proc = _start(ros_env, tmp_path / 'logs')
+    proc = _start(ros_env, tmp_path / 'logs', '0')
     client = GoalClient()
     try:
         result = client.run_goal()
