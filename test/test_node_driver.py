@@ -20,13 +20,13 @@ import time
 import pytest
 import rclpy
 from rclpy.exceptions import ParameterException
-from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message, serialize_message
 
 from builtin_interfaces.msg import Time  # noqa: I100 -- ROS messages after rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from node_harness import NodeHarness
 from vibrobot_interfaces.msg import BoardStatus, MotorBlock, MotorCommand, StepProgram
 from vibrobot_interfaces.srv import LoadProgram
 
@@ -96,19 +96,14 @@ def program_fields(msg):
             [(b.block_id, list(b.omega), b.revolutions, b.stop_phase) for b in msg.blocks])
 
 
-class Harness:
+class Harness(NodeHarness):
     """The driver, a helper node and an executor in a private context."""
 
     def __init__(self, domain_id, **overrides):
-        self.context = rclpy.context.Context()
-        rclpy.init(context=self.context, domain_id=domain_id)
-        self.node = DriverNode(
-            context=self.context,
-            parameter_overrides=[Parameter(k, value=v) for k, v in overrides.items()])
-        self.helper = rclpy.create_node('driver_test_helper', context=self.context)
-        self.executor = SingleThreadedExecutor(context=self.context)
-        self.executor.add_node(self.node)
-        self.executor.add_node(self.helper)
+        super().__init__(domain_id, lambda context: DriverNode(
+            context=context,
+            parameter_overrides=[Parameter(k, value=v) for k, v in overrides.items()]),
+            'driver_test_helper')
         self.forwarded, self.programs, self.diagnostics = [], [], []
         self.command_pub = self.helper.create_publisher(MotorCommand, 'motor_command',
                                                         DEFAULT_QOS)
@@ -129,23 +124,6 @@ class Harness:
                          and self.diag_sub.get_publisher_count() > 0))):
             self.close()
             raise AssertionError('no discovery of the driver node')
-
-    def close(self):
-        self.executor.shutdown()
-        self.node.destroy_node()
-        self.helper.destroy_node()
-        rclpy.try_shutdown(context=self.context)
-
-    def spin_until(self, predicate, timeout=TIMEOUT):
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            if predicate():
-                return True
-            self.executor.spin_once(timeout_sec=0.005)
-        return predicate()
-
-    def spin_for(self, duration):
-        self.spin_until(lambda: False, timeout=duration)
 
     def send(self, message):
         """Publish a MotorCommand (or serialized bytes) on motor_command."""

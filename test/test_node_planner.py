@@ -15,18 +15,15 @@ aborted with the reason, never a goal that waits forever -- also under
 clock, not on a node clock that stands still.
 """
 
-import time
-
 import pytest
-import rclpy
 from rclpy.action import ActionClient
 from rclpy.callback_groups import ReentrantCallbackGroup
-from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
 from rclpy.task import Future
 
 from action_msgs.msg import GoalStatus  # noqa: I100 -- ROS messages after rclpy
 from nav_msgs.msg import Odometry
+from node_harness import NodeHarness
 from vibrobot_interfaces.action import FollowPath
 from vibrobot_interfaces.msg import BoardStatus, PathSegment
 from vibrobot_interfaces.srv import LoadProgram
@@ -50,18 +47,15 @@ def report(t, event, program_id):
                                 setpoint=zeros, voltage=zeros, phase_error=(0.0, 0.0)))
 
 
-class Harness:
+class Harness(NodeHarness):
     """The planner, a stand-in for driver and board, and an executor in a private context."""
 
+    timeout = TIMEOUT
+
     def __init__(self, domain_id, answer, board_reports=True, use_sim_time=False):
-        self.context = rclpy.context.Context()
-        rclpy.init(context=self.context, domain_id=domain_id)
-        self.node = PlannerNode(context=self.context, parameter_overrides=[
-            Parameter('use_sim_time', value=use_sim_time)])
-        self.helper = rclpy.create_node('planner_test_helper', context=self.context)
-        self.executor = SingleThreadedExecutor(context=self.context)
-        self.executor.add_node(self.node)
-        self.executor.add_node(self.helper)
+        super().__init__(domain_id, lambda context: PlannerNode(
+            context=context, parameter_overrides=[Parameter('use_sim_time', value=use_sim_time)]),
+            'planner_test_helper')
         self.answer = answer                 # request number (1-based) -> answer it?
         self.board_reports = board_reports
         self.requests = []                   # program ids, in the order they came
@@ -102,18 +96,7 @@ class Harness:
 
     def close(self):
         self.action.destroy()
-        self.executor.shutdown()
-        self.node.destroy_node()
-        self.helper.destroy_node()
-        rclpy.try_shutdown(context=self.context)
-
-    def spin_until(self, predicate, timeout=TIMEOUT):
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            if predicate():
-                return True
-            self.executor.spin_once(timeout_sec=0.005)
-        return predicate()
+        super().close()
 
     def follow(self, distance=10e-6):
         """Send a translation goal along +x; return the (status, result) when it ends."""

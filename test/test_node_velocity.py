@@ -15,37 +15,28 @@ A refusal is checked by a valid command sent after it: its speeds are the first
 to arrive.
 """
 
-import time
-
 import pytest
-import rclpy
-from rclpy.executors import SingleThreadedExecutor
 from rclpy.qos import qos_profile_action_status_default, QoSProfile, ReliabilityPolicy
 
 from action_msgs.msg import GoalInfo, GoalStatus, GoalStatusArray  # noqa: I100
 from geometry_msgs.msg import Twist
 from nav_msgs.msg import Odometry
+from node_harness import NodeHarness
 from vibrobot_interfaces.msg import MotorCommand
 
 from vibrobot_ros.nodes.common import DEFAULT_QOS
 from vibrobot_ros.nodes.velocity import VelocityNode
 
-TIMEOUT = 20.0               # s, wall: discovery and waits on a busy 2-core machine
 RECORD_QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
 STATUS = 'follow_path/_action/status'
 
 
-class Harness:
+class Harness(NodeHarness):
     """The velocity node, a helper node and an executor in a private context."""
 
     def __init__(self, domain_id):
-        self.context = rclpy.context.Context()
-        rclpy.init(context=self.context, domain_id=domain_id)
-        self.node = VelocityNode(context=self.context)
-        self.helper = rclpy.create_node('velocity_test_helper', context=self.context)
-        self.executor = SingleThreadedExecutor(context=self.context)
-        self.executor.add_node(self.node)
-        self.executor.add_node(self.helper)
+        super().__init__(domain_id, lambda context: VelocityNode(context=context),
+                         'velocity_test_helper')
         self.commands = []
         self.cmd_pub = self.helper.create_publisher(Twist, 'cmd_vel', DEFAULT_QOS)
         self.odom_pub = self.helper.create_publisher(Odometry, 'odom', DEFAULT_QOS)
@@ -65,20 +56,6 @@ class Harness:
     def make_status_publisher(self):
         self.status_pub = self.helper.create_publisher(GoalStatusArray, STATUS,
                                                        qos_profile_action_status_default)
-
-    def close(self):
-        self.executor.shutdown()
-        self.node.destroy_node()
-        self.helper.destroy_node()
-        rclpy.try_shutdown(context=self.context)
-
-    def spin_until(self, predicate, timeout=TIMEOUT):
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            if predicate():
-                return True
-            self.executor.spin_once(timeout_sec=0.005)
-        return predicate()
 
     def odom(self):
         """Publish a pose at rest at the origin stamped self.t; wait until the node has it."""
