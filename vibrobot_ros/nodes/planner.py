@@ -111,8 +111,7 @@ class _Job:
         self.ended = ''            # 'preempted' / 'cancelled' / a failure
         self.last_status_wall = time.monotonic()
         self.done_wall = None
-        self.request = None        # the LoadProgram request, its future, when it was sent
-        self.load_future = None
+        self.request = None        # the LoadProgram request and when it was last sent
         self.sent_wall = None
         self.tries = 0
         self.answer_wall = None    # when the driver answered (accepted)
@@ -353,22 +352,18 @@ class PlannerNode(Node):
         self.get_logger().info(
             f'program {path.program.program_id}: {len(path.program.blocks)} blocks, '
             f'{path.revolutions} revolutions' + ''.join(f'; {n}' for n in path.notes))
-        program_msg = program_to_msg(path.program)
-        if not self._load.wait_for_service(timeout_sec=LOAD_PROGRAM_WAIT_S):
-            # 15 s: a goal sent as the suite comes up can arrive before discovery has found
-            # the driver's service; on a machine with both cores busy that took over 5 s
-            self.get_logger().error("no driver: service 'load_program' not available")
+        if not self._driver_ready():
             self._job = None
             return None
-        job.request = LoadProgram.Request(program=program_msg)
+        job.request = LoadProgram.Request(program=program_to_msg(path.program))
         self._try_load(job)
         return job
 
     def _try_load(self, job):
         job.tries += 1
         job.sent_wall = time.monotonic()
-        job.load_future = self._load.call_async(job.request)
-        job.load_future.add_done_callback(lambda f, job=job: self._loaded(job, f))
+        future = self._load.call_async(job.request)
+        future.add_done_callback(lambda f, job=job: self._loaded(job, f))
 
     def _loaded(self, job, future):
         response = future.result()
@@ -382,10 +377,18 @@ class PlannerNode(Node):
 
     def _send(self, program_msg):
         """Give the driver a program (a stop); return the service future (None: no driver)."""
-        if not self._load.wait_for_service(timeout_sec=LOAD_PROGRAM_WAIT_S):
-            self.get_logger().error("no driver: service 'load_program' not available")
+        if not self._driver_ready():
             return None
         return self._load.call_async(LoadProgram.Request(program=program_msg))
+
+    def _driver_ready(self):
+        """Wait for the driver's load_program service; False (logged) if it does not come."""
+        # 15 s: a goal sent as the suite comes up can arrive before discovery has found
+        # the driver's service; on a machine with both cores busy that took over 5 s
+        if self._load.wait_for_service(timeout_sec=LOAD_PROGRAM_WAIT_S):
+            return True
+        self.get_logger().error("no driver: service 'load_program' not available")
+        return False
 
     def _next_id(self):
         self._program_id = self._program_id % (2 ** 32 - 1) + 1

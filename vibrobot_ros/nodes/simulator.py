@@ -454,7 +454,7 @@ class SimulatorNode(Node):
                     idle = False
                 paused, failed = self._paused, self._failed()
                 t = self._t
-                pace_idle = quiet and self._rtf == 0.0 and self._idle_rtf > 0.0
+                pace_idle = quiet and self._idle_pacing()
             if now - report_wall >= REPORT_PERIOD_S:
                 if not paused:
                     rtf_achieved = (t - report_sim) / (now - report_wall)
@@ -476,7 +476,9 @@ class SimulatorNode(Node):
                         continue
                     snaps, events = self._step()
                     t = self._t
-                    quiet = all(p.core.quiescent for p in self._platforms.values())
+                    # asked only where it changes the pace (rtf 0): not a cost at real time
+                    quiet = self._idle_pacing() and all(
+                        p.core.quiescent for p in self._platforms.values())
             except Exception as exc:  # noqa: BLE001 -- keep the node up, say why
                 for p in self._platforms.values():
                     p.core.failed = f'internal error: {exc!r}'
@@ -498,6 +500,9 @@ class SimulatorNode(Node):
                 self.get_logger().error(f'publishing failed: {exc!r}')
             if self._rtf == 0.0:
                 time.sleep(0)   # let the executor thread take the GIL
+
+    def _idle_pacing(self):
+        return self._rtf == 0.0 and self._idle_rtf > 0.0
 
     def _take_events(self, events):
         for event in events:
