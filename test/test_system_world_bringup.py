@@ -113,7 +113,9 @@ def _complete(graph, frames):
             and all(f'/{n}/follow_path' in actions for n in NAMES)
             and all((node, f'/{n}') in nodes for n in NAMES for node in ('driver', 'planner'))
             and all(f'/{n}/simulator/reset' in services for n in NAMES)
-            and all((f'{n}/odom', f'{n}/base_link') in frames for n in NAMES))
+            and all((f'{n}/odom', f'{n}/base_link') in frames for n in NAMES)
+            # the latched /tf_static too: on busy cores it can come after the graph
+            and all(('world', f'{n}/odom') in frames for n in NAMES))
 
 
 def test_every_robot_topic_is_under_its_namespace_and_its_frames_prefixed(world):
